@@ -42,6 +42,11 @@ PAPER_MAX_THRUST_N = 0.7  # Paper, Sec. "Actuation Mechanism" and Table: T_ub
 PAPER_MASS_KG = 4.436  # Paper, Table "System parameters"
 PAPER_INERTIA_KG_M2 = 1.092  # Paper, Table "System parameters" (DESIGN erratum 4)
 PAPER_DIAMETER_M = 0.350  # Paper, Sec. "Structural Design": about 350 mm
+#: How a magnitude command becomes thrust (``formation.pwm``, ``docs/model.md``):
+#: "pwm" opens each valve for the rounded duty of every period (the paper's
+#: hardware); "average" delivers the period-average thrust continuously (smooth
+#: in the command, for gradients).
+ACTUATION_MODES = ("pwm", "average")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,14 +58,22 @@ class Timing:
         substep_dt_s: RK4 propagation step. Paper: 0.01 s.
         pwm_period_s: PWM period. Paper: 10 Hz, so 0.1 s.
         min_on_time_s: shortest valve opening; also the PWM quantum. Paper: 10 ms.
+        actuation: one of ``ACTUATION_MODES``. ``"pwm"`` (default): the paper's
+            on/off valves, rounded to the quantum. ``"average"``: each valve
+            delivers ``magnitude / max_thrust`` of its thrust continuously (the
+            PWM period's average, no rounding, no minimum on-time), so the
+            thrust is differentiable in the command (``docs/model.md``).
     """
 
     control_dt_s: float = 0.5
     substep_dt_s: float = 0.01
     pwm_period_s: float = 0.1
     min_on_time_s: float = 0.01
+    actuation: str = "pwm"
 
     def __post_init__(self) -> None:
+        if self.actuation not in ACTUATION_MODES:
+            raise ValueError(f"Timing.actuation must be one of {ACTUATION_MODES}, got {self.actuation!r}")
         for name in ("control_dt_s", "substep_dt_s", "pwm_period_s", "min_on_time_s"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):

@@ -1,17 +1,28 @@
 """Pulse-width modulation of on/off thrusters (paper, Sec. "Model based Open Loop
-Simulation": one PWM unit per thruster at 10 Hz).
+Simulation": one PWM unit per thruster at 10 Hz), and its smooth average.
 
-A magnitude command ``T_k*`` in ``[0, T_max]`` becomes, in every PWM period, an
-opening from the start of the period for ``T_k*/T_max`` of it, rounded to the
-substep (the 10 ms quantum). Openings shorter than the minimum on-time round to
-zero or up to the minimum on-time, whichever is nearer. The command is held
-(zero-order hold) for the whole control step, so every period of a control step
-repeats the same pattern.
+Promises:
+
+* ``timing.actuation == "pwm"`` (the paper's hardware): a magnitude command
+  ``T_k*`` in ``[0, T_max]`` becomes, in every PWM period, an opening from the
+  start of the period for ``T_k*/T_max`` of it, rounded to the substep (the
+  10 ms quantum). Openings shorter than the minimum on-time round to zero or up
+  to the minimum on-time, whichever is nearer. The command is held (zero-order
+  hold) for the whole control step, so every period repeats the same pattern.
+  The pattern is boolean; its derivative in the command is zero (rounding).
+* ``timing.actuation == "average"``: every valve is "open" by the fraction
+  ``clip(T_k*/T_max, 0, 1)`` in every substep, i.e. it delivers the PWM
+  period's average thrust continuously, without rounding or minimum on-time.
+  The pattern is a float in ``[0, 1]``, differentiable in the command inside
+  ``(0, T_max)`` (``docs/model.md``, "Actuation and gradients").
+* :func:`control_pattern` gives either pattern for every substep of a control
+  step; :func:`apply_faults` applies stuck valves to either.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
 
 from formation.params import Timing
 
@@ -29,12 +40,16 @@ def on_substeps(magnitude_n: jnp.ndarray, max_thrust_n: jnp.ndarray, timing: Tim
         ``(..., N)`` int32 on-substeps in ``[0, substeps_per_period]``.
     """
     period = timing.substeps_per_period
-    duty = jnp.clip(jnp.nan_to_num(magnitude_n / max_thrust_n, nan=0.0), 0.0, 1.0)
-    n = jnp.round(duty * period)
+    n = jnp.round(duty(magnitude_n, max_thrust_n) * period)
     m = timing.min_on_substeps
     if m > 1:
         n = jnp.where((n > 0) & (n < m), jnp.where(n >= 0.5 * m, m, 0), n)
     return n.astype(jnp.int32)
+
+
+def duty(magnitude_n: Float[Array, "*b n"], max_thrust_n: Float[Array, "*b n"]) -> Float[Array, "*b n"]:
+    """Commanded fraction of full thrust, ``clip(T*/T_max, 0, 1)`` (NaN counts as 0)."""
+    return jnp.clip(jnp.nan_to_num(magnitude_n / max_thrust_n, nan=0.0), 0.0, 1.0)
 
 
 def valve_open(on: jnp.ndarray, substep_index: jnp.ndarray, timing: Timing) -> jnp.ndarray:
@@ -51,11 +66,37 @@ def valve_open(on: jnp.ndarray, substep_index: jnp.ndarray, timing: Timing) -> j
     return (substep_index % timing.substeps_per_period) < on
 
 
+def control_pattern(
+    magnitude_n: Float[Array, "*b n"], max_thrust_n: Float[Array, "*b n"], timing: Timing
+) -> Bool[Array, "s *b n"] | Float[Array, "s *b n"]:
+    """The valves over every substep of one control step, before faults.
+
+    Args:
+        magnitude_n: ``(..., N)`` commanded thrust magnitudes, N.
+        max_thrust_n: ``(..., N)`` full thrust, N.
+        timing: the static time grid; ``timing.actuation`` picks the form.
+
+    Returns:
+        ``(S, ..., N)`` with ``S = timing.substeps_per_control``: bool valve
+        states (``"pwm"``) or the float open fraction in ``[0, 1]``
+        (``"average"``, the same in every substep).
+    """
+    s_count = timing.substeps_per_control
+    if timing.actuation == "average":
+        d = duty(magnitude_n, max_thrust_n)
+        return jnp.broadcast_to(d, (s_count,) + d.shape)
+    on = on_substeps(magnitude_n, max_thrust_n, timing)
+    index = jnp.arange(s_count, dtype=jnp.int32).reshape((s_count,) + (1,) * on.ndim)
+    return valve_open(on[None], index, timing)
+
+
 def apply_faults(open_: jnp.ndarray, stuck_closed: jnp.ndarray, stuck_open: jnp.ndarray) -> jnp.ndarray:
-    """Valve state after faults: stuck-open wins over stuck-closed."""
-    return (open_ & ~stuck_closed) | stuck_open
+    """Valve state after faults: stuck-open wins over stuck-closed.
 
-
-def realized_magnitude(on: jnp.ndarray, max_thrust_n: jnp.ndarray, timing: Timing) -> jnp.ndarray:
-    """Average thrust over a period that the pattern delivers, N (``(..., N)``)."""
-    return on.astype(max_thrust_n.dtype) / timing.substeps_per_period * max_thrust_n
+    ``open_`` is a bool pattern or a float open fraction (``"average"``
+    actuation); a stuck-open valve is then fully open (1), a stuck-closed one
+    shut (0).
+    """
+    if open_.dtype == jnp.bool_:
+        return (open_ & ~stuck_closed) | stuck_open
+    return jnp.where(stuck_open, 1.0, jnp.where(stuck_closed, 0.0, open_)).astype(open_.dtype)

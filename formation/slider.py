@@ -73,7 +73,8 @@ def substep(
     Args:
         params: the slider's parameters.
         slider: its state.
-        valve_open: ``(N,)`` bool valve commands (PWM output) before faults.
+        valve_open: ``(N,)`` valve commands before faults: bool (PWM output)
+            or the float open fraction in ``[0, 1]`` (``"average"`` actuation).
         accel_inertial_m_s2: optional ``(2,)`` external inertial acceleration.
         thrust_noise: optional ``(N,)`` multiplicative thrust factor for this
             substep (1 = no noise).
@@ -90,7 +91,7 @@ def substep(
     supply = air_model.thrust_supply_factor(pressure, params.air)
     # Nominal thrust per open valve, scaled by supply pressure; hardware errors
     # (magnitude scale, misalignment) live in the actual wrench matrix.
-    nominal = jnp.where(is_open, th.max_thrust_n, 0.0) * supply
+    nominal = is_open.astype(th.max_thrust_n.dtype) * th.max_thrust_n * supply
     if thrust_noise is not None:
         nominal = nominal * thrust_noise
     thrust = nominal * th.thrust_scale
@@ -117,7 +118,8 @@ class StepSummary:
     (``formation.pwm``), so it need not be stored per substep.
 
     Attributes:
-        on_substeps: ``(N,)`` int32 PWM on-substeps per period (before faults).
+        on_substeps: ``(N,)`` int32 PWM on-substeps per period (before faults;
+            under ``"average"`` actuation what PWM would have chosen).
         valve_open_s: ``(N,)`` time each valve was open over the step, s.
         impulse_n_s: ``(N,)`` thrust impulse each valve delivered, N s.
         air_used_kg: air drawn over the step, kg.
@@ -137,7 +139,8 @@ def control_step(
 ) -> tuple[SliderState, StepSummary]:
     """Hold a per-thruster magnitude command for one control step.
 
-    The command (from any allocator) goes through PWM and drives
+    The command (from any allocator) goes through PWM (or its average, per
+    ``timing.actuation``, ``formation.pwm``) and drives
     ``timing.substeps_per_control`` substeps.
 
     Args:
@@ -155,13 +158,15 @@ def control_step(
     a = actual_wrench_matrix(params.thrusters)
     zero_n = jnp.zeros_like(params.thrusters.max_thrust_n)
 
-    def body(carry, j):
+    pattern = pwm.control_pattern(magnitude_n, params.thrusters.max_thrust_n, timing)
+
+    def body(carry, valve_open):
         s, open_s, impulse, used = carry
-        s, tr = substep(params, s, pwm.valve_open(on, j, timing), accel_inertial_m_s2, wrench_matrix=a)
+        s, tr = substep(params, s, valve_open, accel_inertial_m_s2, wrench_matrix=a)
         return (s, open_s + tr.valve_open * dt, impulse + tr.thrust_n * dt, used + tr.air_used_kg), None
 
     init = (slider, zero_n, zero_n, jnp.zeros((), zero_n.dtype))
-    (s, open_s, impulse, used), _ = jax.lax.scan(body, init, jnp.arange(timing.substeps_per_control))
+    (s, open_s, impulse, used), _ = jax.lax.scan(body, init, pattern)
     return s, StepSummary(on_substeps=on, valve_open_s=open_s, impulse_n_s=impulse, air_used_kg=used)
 
 

@@ -60,3 +60,31 @@ def test_timing_validation():
         Timing(control_dt_s=0.505)
     with pytest.raises(ValueError, match="positive"):
         Timing(substep_dt_s=0.0)
+
+
+def test_average_actuation_is_the_duty_in_every_substep():
+    timing = Timing(actuation="average")
+    cmd = jnp.array([-0.1, 0.0, 0.21, 0.7, 3.0, jnp.nan])
+    pattern = pwm.control_pattern(cmd, jnp.full(6, TMAX), timing)
+    assert pattern.shape == (timing.substeps_per_control, 6) and pattern.dtype == cmd.dtype
+    np.testing.assert_allclose(np.asarray(pattern), np.broadcast_to([0.0, 0.0, 0.3, 1.0, 1.0, 0.0], (50, 6)), rtol=1e-15)
+
+
+def test_pwm_control_pattern_repeats_the_period():
+    timing = Timing()
+    pattern = np.asarray(pwm.control_pattern(jnp.array([0.21, 0.7]), jnp.full(2, TMAX), timing))
+    assert pattern.dtype == bool and pattern.shape == (50, 2)
+    np.testing.assert_array_equal(pattern[:, 0], np.tile([1, 1, 1, 0, 0, 0, 0, 0, 0, 0], 5))
+    np.testing.assert_array_equal(pattern[:, 1], 1)
+
+
+def test_faults_on_open_fractions():
+    frac = jnp.array([0.3, 0.3, 0.3, 0.3])
+    closed = jnp.array([True, False, True, False])
+    stuck = jnp.array([False, False, True, True])
+    np.testing.assert_array_equal(np.asarray(pwm.apply_faults(frac, closed, stuck)), [0.0, 0.3, 1.0, 1.0])
+
+
+def test_actuation_mode_is_validated():
+    with pytest.raises(ValueError, match="actuation"):
+        Timing(actuation="smooth")

@@ -91,3 +91,31 @@ def test_batched_with_per_slider_params():
     forward = jnp.zeros((2, 8)).at[:, jnp.array([2, 4])].set(0.7)
     out, _ = batched_control_step(params, sliders, forward)
     np.testing.assert_allclose(np.asarray(out.state[:, 3]), 1.4 / np.asarray(masses) * 0.5, rtol=1e-9)
+
+
+GRAD_RTOL = 1e-5  # issue 16: central differences in float64 where nothing switches
+FD_STEP_N = 1e-6
+
+
+def test_average_actuation_delivers_the_command_and_is_differentiable(p64):
+    from formation.params import Timing
+
+    p = p64.replace(timing=Timing(actuation="average"))
+    s = initial_slider(jnp.array([1.0, 1.0, 0.3, 0.05, 0.0, 0.02]), 200.0, p)
+    cmd = jnp.array([0.1, 0.2, 0.33, 0.05, 0.6, 0.0, 0.45, 0.25])
+    out, trace = _step(p, s, cmd)
+    # Every valve delivers magnitude / max of its thrust for the whole step.
+    np.testing.assert_allclose(np.asarray(trace.impulse_n_s), np.asarray(cmd) * 0.5, rtol=1e-12)
+    thrust_air = float(jnp.sum(cmd)) * 0.5 / float(p.air.exhaust_velocity_m_s)
+    bearings = float(p.air.bearing_flow_kg_s) * 0.5
+    assert float(trace.air_used_kg) == pytest.approx(bearings + thrust_air, rel=AIR_RTOL)
+
+    def final(c):
+        return jnp.sum(control_step(p, s, c)[0].state * jnp.array([1.0, -2.0, 0.5, 3.0, 1.0, 2.0]))
+
+    grad = jax.grad(final)(cmd)
+    assert np.all(np.isfinite(grad)) and np.any(np.abs(grad) > 0)
+    eye = np.eye(8)
+    fd = np.array([(final(cmd + FD_STEP_N * eye[k]) - final(cmd - FD_STEP_N * eye[k])) / (2 * FD_STEP_N) for k in range(8)])
+    # The unused thruster (command 0) sits on the clip's edge: compare the others.
+    np.testing.assert_allclose(np.asarray(grad)[cmd > 0], fd[np.asarray(cmd) > 0], rtol=GRAD_RTOL)

@@ -29,7 +29,7 @@ class WorldState:
             contacts and sensing from then on.
         delayed_valve_open: ``(D, A, N)`` bool, the valve patterns of the last
             ``D`` substeps not yet applied (``D = command_delay_substeps``; empty
-            when 0).
+            when 0); the float open fractions under ``"average"`` actuation.
         collision_count: ``(A,)`` int32, slider-slider contact impulses so far
             (one per pair and substep in which an approaching contact was resolved).
         edge_hit_count: ``(A,)`` int32, bumper impulses so far (substeps in which
@@ -55,7 +55,7 @@ class SubstepTrace:
         state: ``(S, A, 6)`` slider states after each substep (edges and
             contacts resolved).
         valve_open: ``(S, A, N)`` bool, the valves that were open (after delay
-            and faults).
+            and faults); the float open fractions under ``"average"`` actuation.
     """
 
     state: jnp.ndarray
@@ -98,6 +98,11 @@ class StepEvents:
     trace: SubstepTrace | None = None
 
 
+def valve_dtype(params: WorldParams):
+    """dtype of a valve pattern: bool under PWM, the float dtype under ``"average"`` actuation."""
+    return params.dtype if params.slider.timing.actuation == "average" else jnp.bool_
+
+
 def initial_world_state(params: WorldParams, states, pressure_bar) -> WorldState:
     """The environment at rest at ``t = 0``.
 
@@ -125,7 +130,7 @@ def initial_world_state(params: WorldParams, states, pressure_bar) -> WorldState
         time_s=jnp.zeros((), dtype),
         step=jnp.zeros((), jnp.int32),
         lost=jnp.zeros((a,), bool),
-        delayed_valve_open=jnp.zeros((params.command_delay_substeps, a, n), bool),
+        delayed_valve_open=jnp.zeros((params.command_delay_substeps, a, n), valve_dtype(params)),
         collision_count=jnp.zeros((a,), jnp.int32),
         edge_hit_count=jnp.zeros((a,), jnp.int32),
         air_used_kg=jnp.zeros((a,), dtype),

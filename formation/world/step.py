@@ -81,8 +81,7 @@ def step(params: WorldParams, state: WorldState, magnitude_n, *, key) -> tuple[W
     air = sp.air
 
     # The valves of every substep of the step: (S, A, N), after delay and faults.
-    on = pwm.on_substeps(magnitude_n, th.max_thrust_n, timing)
-    pattern = pwm.valve_open(on[None], jnp.arange(s_count, dtype=jnp.int32)[:, None, None], timing)
+    pattern = pwm.control_pattern(magnitude_n, th.max_thrust_n, timing)
     if d > 0:
         # Behind the D patterns still pending from the last step.
         full = jnp.concatenate([state.delayed_valve_open, pattern], axis=0)
@@ -246,7 +245,7 @@ def step(params: WorldParams, state: WorldState, magnitude_n, *, key) -> tuple[W
         air_used_kg=state.air_used_kg + used_sum,
     )
     alive = ys["alive"]
-    valve_open = is_open & alive[:, :, None]
+    valve_open = jnp.where(alive[:, :, None], is_open, jnp.zeros_like(is_open))
     trace = SubstepTrace(state=ys["state"], valve_open=valve_open) if params.trace_substeps else None
     events = StepEvents(
         collided_with=contact,

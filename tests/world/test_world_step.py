@@ -279,3 +279,20 @@ def test_step_wrench_through_allocation():
     s1, ev = jax.jit(step_wrench)(params, s0, wrench, key=KEY)
     assert not bool(ev.saturated[0]) and bool(ev.saturated[1])
     assert float(s1.sliders.state[0, 3]) > 0.0 and float(s1.sliders.state[1, 3]) > float(s1.sliders.state[0, 3])
+
+
+def test_average_actuation_matches_slider_and_has_gradients():
+    from formation.params import Timing
+
+    timing = Timing(actuation="average")
+    one = default_params(F64, timing=timing)
+    params = quiet(1, slider=one, trace_substeps=False)
+    s0 = state_of(params, [[2.0, 2.0, 0.4, 0.05, -0.02, 0.01]])
+    command = jnp.array([[0.7, 0.2, 0.0, 0.35, 0.1, 0.0, 0.6, 0.05]], F64)
+    s1, ev = STEP(params, s0, command, key=KEY)
+    ref, ref_trace = slider_mod.control_step(one, jax.tree.map(lambda x: x[0], s0.sliders), command[0])
+    np.testing.assert_allclose(s1.sliders.state[0], ref.state, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(ev.thrust_mean_n[0] * 0.5, ref_trace.impulse_n_s, rtol=1e-12)
+    np.testing.assert_allclose(ev.valve_open_fraction[0], command[0] / 0.7, rtol=1e-12)
+    grad = jax.grad(lambda c: jnp.sum(STEP(params, s0, c, key=KEY)[0].sliders.state[:, 3:]))(command)
+    assert np.all(np.isfinite(grad)) and np.any(np.abs(grad) > 0)
