@@ -36,10 +36,38 @@ class AirState:
         mass_kg: tank air mass, kg (the running Kahan sum).
         compensation_kg: Kahan compensation; the true mass is
             ``mass_kg - compensation_kg`` (see :func:`tank_mass_kg`).
+        pressure_bar: tank pressure, bar absolute, a cache of the gas law at
+            ``mass_kg`` and ``temperature_k``, kept up to date by
+            :func:`initial_air` and :func:`substep`. Read it (or
+            :func:`tank_pressure_bar`) instead of recomputing the gas law.
+        temperature_k: tank gas temperature, K (constant when isothermal).
     """
 
     mass_kg: jnp.ndarray
     compensation_kg: jnp.ndarray
+    pressure_bar: jnp.ndarray
+    temperature_k: jnp.ndarray
+
+
+@pytree_dataclass
+class AirStep:
+    """What the air system did in one substep (:func:`substep`).
+
+    Attributes:
+        supply_factor: the thrust scale of this substep, in [0, 1]: the thrust
+            an open valve delivers over its thrust at full supply, from the
+            supply at the substep's *start* (the same as
+            :func:`supply_factor` of the state passed in).
+        used_kg: air drawn from the tank over the substep, kg (>= 0).
+        pressure_bar: tank pressure after the substep, bar absolute.
+        lifted: bool, whether the bearings hold the slider off the table after
+            the substep.
+    """
+
+    supply_factor: jnp.ndarray
+    used_kg: jnp.ndarray
+    pressure_bar: jnp.ndarray
+    lifted: jnp.ndarray
 
 
 def _rt_over_v(air: AirParams) -> jnp.ndarray:
@@ -61,8 +89,15 @@ def pressure_from_mass(mass_kg, air: AirParams):
 
 def initial_air(pressure_bar, air: AirParams) -> AirState:
     """A tank filled to ``pressure_bar`` (absolute)."""
-    m = jnp.asarray(mass_from_pressure(pressure_bar, air), air.tank_volume_l.dtype)
-    return AirState(mass_kg=m, compensation_kg=jnp.zeros_like(m))
+    dtype = air.tank_volume_l.dtype
+    p = jnp.asarray(pressure_bar, dtype)
+    m = jnp.asarray(mass_from_pressure(p, air), dtype)
+    return AirState(
+        mass_kg=m,
+        compensation_kg=jnp.zeros_like(m),
+        pressure_bar=jnp.asarray(pressure_from_mass(m, air), dtype),
+        temperature_k=jnp.broadcast_to(air.gas_temperature_k, m.shape).astype(dtype),
+    )
 
 
 def tank_mass_kg(state: AirState) -> jnp.ndarray:
@@ -70,9 +105,10 @@ def tank_mass_kg(state: AirState) -> jnp.ndarray:
     return state.mass_kg - state.compensation_kg
 
 
-def tank_pressure_bar(state: AirState, air: AirParams) -> jnp.ndarray:
-    """Tank pressure, bar absolute."""
-    return pressure_from_mass(tank_mass_kg(state), air)
+def tank_pressure_bar(state: AirState, air: AirParams | None = None) -> jnp.ndarray:
+    """Tank pressure, bar absolute (the cached ``state.pressure_bar``)."""
+    del air  # kept for callers that pass it; the pressure is cached in the state
+    return state.pressure_bar
 
 
 def thrust_supply_factor(pressure_bar, air: AirParams):
@@ -80,8 +116,17 @@ def thrust_supply_factor(pressure_bar, air: AirParams):
     return jnp.clip(pressure_bar / air.thruster_set_bar, 0.0, 1.0)
 
 
+def supply_factor(state: AirState, air: AirParams) -> jnp.ndarray:
+    """The thrust scale of a substep that starts from ``state``, in [0, 1].
+
+    Cheap (reads the cached pressure); :func:`substep` reports the same value
+    as ``AirStep.supply_factor``.
+    """
+    return thrust_supply_factor(state.pressure_bar, air)
+
+
 def lifted(pressure_bar, air: AirParams):
-    """Whether the bearings hold the slider off the table."""
+    """Whether the bearings hold the slider off the table at a tank pressure."""
     return pressure_bar >= air.bearing_set_bar
 
 
@@ -90,8 +135,17 @@ def bearing_flow_kg_s(pressure_bar, air: AirParams):
     return air.bearing_flow_kg_s * jnp.clip(pressure_bar / air.bearing_set_bar, 0.0, 1.0)
 
 
-def draw(state: AirState, amount_kg: jnp.ndarray) -> AirState:
-    """Remove ``amount_kg`` (>= 0) from the tank, compensated, never below zero."""
+def draw(state: AirState, amount_kg: jnp.ndarray, air: AirParams | None = None) -> AirState:
+    """Remove ``amount_kg`` (>= 0) from the tank, compensated, never below zero.
+
+    With ``air`` given, the cached pressure is updated; without, it is left as
+    it was (the caller must then not read it).
+    """
+    return _draw(state, amount_kg, air)[0]
+
+
+def _draw(state: AirState, amount_kg, air: AirParams | None):
+    """:func:`draw`, also returning the amount actually drawn, kg."""
     available = tank_mass_kg(state)
     amount = jnp.clip(amount_kg, 0.0, available)
     # Kahan summation of -amount into mass_kg.
@@ -99,10 +153,39 @@ def draw(state: AirState, amount_kg: jnp.ndarray) -> AirState:
     t = state.mass_kg + y
     comp = (t - state.mass_kg) - y
     empty = amount >= available
-    return AirState(
+    out = state.replace(
         mass_kg=jnp.where(empty, jnp.zeros_like(t), t),
         compensation_kg=jnp.where(empty, jnp.zeros_like(comp), comp),
     )
+    if air is not None:
+        out = out.replace(pressure_bar=pressure_from_mass(tank_mass_kg(out), air))
+    return out, amount
+
+
+def substep(state: AirState, air: AirParams, thrust_full_n, dt_s) -> tuple[AirState, AirStep]:
+    """Advance one slider's air system by one propagation substep.
+
+    The one home of the per-substep air physics: the world step and
+    :func:`formation.slider.substep` both call it.
+
+    Args:
+        state: the tank at the substep's start.
+        air: the slider's air parameters.
+        thrust_full_n: the total thrust the valves open in this substep would
+            deliver at full supply, N (sum over open valves of their thrust
+            including hardware scale and noise; 0 when none is open).
+        dt_s: the substep length, s.
+
+    Returns:
+        The tank after the substep, and the :class:`AirStep`: the thrust scale
+        of this substep (the delivered thrust is ``supply_factor`` times the
+        full-supply thrust), the air drawn, and the pressure and lift after.
+    """
+    pressure = state.pressure_bar
+    supply = thrust_supply_factor(pressure, air)
+    used = (bearing_flow_kg_s(pressure, air) + supply * thrust_full_n / air.exhaust_velocity_m_s) * dt_s
+    new, used = _draw(state, used, air)
+    return new, AirStep(supply_factor=supply, used_kg=used, pressure_bar=new.pressure_bar, lifted=lifted(new.pressure_bar, air))
 
 
 def flight_time_s(air: AirParams, initial_bar: float, mean_open_thrust_n: float, dt_s: float = 0.01) -> float:

@@ -56,7 +56,7 @@ def initial_slider(state, pressure_bar, params: SliderParams) -> SliderState:
     return SliderState(
         state=jnp.asarray(state, dtype),
         air=air_model.initial_air(jnp.asarray(pressure_bar, dtype), params.air),
-        grounded=jnp.asarray(pressure_bar, dtype) < params.air.bearing_set_bar,
+        grounded=~air_model.lifted(jnp.asarray(pressure_bar, dtype), params.air),
     )
 
 
@@ -87,13 +87,15 @@ def substep(
     th = params.thrusters
     dt = params.timing.substep_dt_s
     is_open = pwm.apply_faults(valve_open, th.stuck_closed, th.stuck_open)
-    pressure = air_model.tank_pressure_bar(slider.air, params.air)
-    supply = air_model.thrust_supply_factor(pressure, params.air)
-    # Nominal thrust per open valve, scaled by supply pressure; hardware errors
-    # (magnitude scale, misalignment) live in the actual wrench matrix.
-    nominal = is_open.astype(th.max_thrust_n.dtype) * th.max_thrust_n * supply
+    # Nominal thrust per open valve at full supply; hardware errors (magnitude
+    # scale, misalignment) live in the actual wrench matrix.
+    nominal_full = is_open.astype(th.max_thrust_n.dtype) * th.max_thrust_n
     if thrust_noise is not None:
-        nominal = nominal * thrust_noise
+        nominal_full = nominal_full * thrust_noise
+    # The air system (formation.air.substep): the thrust scale of this substep
+    # from the supply at its start, the air drawn, and the lift after.
+    new_air, air_step = air_model.substep(slider.air, params.air, jnp.sum(nominal_full * th.thrust_scale), dt)
+    nominal = nominal_full * air_step.supply_factor
     thrust = nominal * th.thrust_scale
     a = actual_wrench_matrix(th) if wrench_matrix is None else wrench_matrix
     wrench = a @ nominal
@@ -103,11 +105,9 @@ def substep(
     lifted = ~slider.grounded
     # A grounded slider rests on the table: friction stops it (docs/model.md).
     new_state = jnp.where(lifted, new_state, slider.state.at[3:].set(0.0))
-    used = (air_model.bearing_flow_kg_s(pressure, params.air) + jnp.sum(thrust) / params.air.exhaust_velocity_m_s) * dt
-    new_air = air_model.draw(slider.air, used)
-    grounded = slider.grounded | ~air_model.lifted(air_model.tank_pressure_bar(new_air, params.air), params.air)
+    grounded = slider.grounded | ~air_step.lifted
     out = SliderState(state=new_state, air=new_air, grounded=grounded)
-    return out, SubstepTrace(valve_open=is_open, thrust_n=thrust, air_used_kg=used)
+    return out, SubstepTrace(valve_open=is_open, thrust_n=thrust, air_used_kg=air_step.used_kg)
 
 
 @pytree_dataclass

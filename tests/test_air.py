@@ -103,3 +103,19 @@ def test_thrust_falls_below_the_thruster_set_point():
         np.testing.assert_allclose(np.asarray(trace.thrust_n)[[2, 4]], 0.7 * factor, rtol=1e-12)
         expected = (float(params.air.bearing_flow_kg_s) + 1.4 * factor / float(params.air.exhaust_velocity_m_s)) * 0.01
         assert float(trace.air_used_kg) == pytest.approx(expected, rel=1e-12)
+
+
+def test_substep_reports_its_physics():
+    # formation.air.substep is the one home of the per-substep air physics:
+    # its thrust scale is the start state's, its draw what the tank lost, and
+    # the cached pressure the gas law's.
+    air = default_air(jnp.float64)
+    for p_bar in (200.0, 6.0):
+        s = air_model.initial_air(p_bar, air)
+        new, step = air_model.substep(s, air, jnp.asarray(1.4), 0.01)
+        assert float(step.supply_factor) == float(air_model.supply_factor(s, air))
+        lost = float(air_model.tank_mass_kg(s) - air_model.tank_mass_kg(new))
+        assert lost == pytest.approx(float(step.used_kg), rel=1e-9)
+        gas_law = float(air_model.pressure_from_mass(air_model.tank_mass_kg(new), air))
+        assert float(step.pressure_bar) == float(new.pressure_bar) == pytest.approx(gas_law, rel=1e-14)
+        assert bool(step.lifted) == bool(air_model.lifted(new.pressure_bar, air))

@@ -138,10 +138,12 @@ def step(params: WorldParams, state: WorldState, magnitude_n, *, key) -> tuple[W
         return [zi + sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4) for zi, a1, a2, a3, a4 in zip(z, k1, k2, k3, k4)]
 
     def body(carry, xs):
-        (x, y, theta, vx, vy, r, mass_kg, comp_kg, pressure, grounded, lost,
+        (x, y, theta, vx, vy, r, tank, grounded, lost,
          contact, n_contact, edge, n_edge, used_sum, trig) = carry  # fmt: skip
         fx_full, fy_full, tau_full, thrust_k, tau_full_next = xs
-        supply = air_model.thrust_supply_factor(pressure, air)
+        # Air (formation.air.substep): thrust scale, draw, lift (lost sliders draw none).
+        new_tank, air_step = air_model.substep(tank, air, thrust_k, dt)
+        supply = air_step.supply_factor
         nx, ny, ntheta, nvx, nvy, nr = rk4(
             x, y, theta, vx, vy, r, supply * fx_full, supply * fy_full, supply * tau_full, trig
         )
@@ -154,15 +156,9 @@ def step(params: WorldParams, state: WorldState, magnitude_n, *, key) -> tuple[W
         vx = jnp.where(moving, nvx, jnp.where(stopped, 0.0, vx))
         vy = jnp.where(moving, nvy, jnp.where(stopped, 0.0, vy))
         r = jnp.where(moving, nr, jnp.where(stopped, 0.0, r))
-        # Air: bearings plus the thrust delivered (lost sliders draw none).
-        used = (air_model.bearing_flow_kg_s(pressure, air) + supply * thrust_k / air.exhaust_velocity_m_s) * dt
-        used = jnp.where(lost, 0.0, used)
-        drawn = air_model.draw(air_model.AirState(mass_kg=mass_kg, compensation_kg=comp_kg), used)
-        new_pressure = air_model.tank_pressure_bar(drawn, air)
-        mass_kg = jnp.where(lost, mass_kg, drawn.mass_kg)
-        comp_kg = jnp.where(lost, comp_kg, drawn.compensation_kg)
-        pressure = jnp.where(lost, pressure, new_pressure)
-        grounded = grounded | (~lost & ~air_model.lifted(new_pressure, air))
+        used = jnp.where(lost, 0.0, air_step.used_kg)
+        tank = jax.tree.map(lambda old, new: jnp.where(lost, old, new), tank, new_tank)
+        grounded = grounded | (~lost & ~air_step.lifted)
         active = ~lost
         hit_contact = jnp.zeros((a, a), bool)
         if a > 1:
@@ -179,7 +175,7 @@ def step(params: WorldParams, state: WorldState, magnitude_n, *, key) -> tuple[W
             x, y, vx, vy, hit_edge = drop_edges_xy(x, y, vx, vy, size, active)
             new_lost = lost | hit_edge
         carry = (
-            x, y, theta, vx, vy, r, mass_kg, comp_kg, pressure, grounded, new_lost,
+            x, y, theta, vx, vy, r, tank, grounded, new_lost,
             contact | hit_contact,
             n_contact + jnp.sum(hit_contact, axis=1, dtype=jnp.int32),
             edge | hit_edge,
@@ -188,7 +184,7 @@ def step(params: WorldParams, state: WorldState, magnitude_n, *, key) -> tuple[W
             # The next substep's stage cos/sin, computed here so that the loop
             # carry holds them: XLA then evaluates each once, instead of
             # re-evaluating them inside every fusion that needs the RK4 result.
-            stage_trig(theta, r, air_model.thrust_supply_factor(pressure, air), tau_full_next),
+            stage_trig(theta, r, air_model.supply_factor(tank, air), tau_full_next),
         )  # fmt: skip
         ys = {"supply": jnp.where(lost, 0.0, supply), "alive": active}
         if params.trace_substeps:
@@ -201,7 +197,6 @@ def step(params: WorldParams, state: WorldState, magnitude_n, *, key) -> tuple[W
     theta0 = s6[:, 2]
     c0, s0 = jnp.cos(theta0), jnp.sin(theta0)
     vbx0, vby0 = s6[:, 3], s6[:, 4]
-    pressure0 = air_model.tank_pressure_bar(sliders.air, air)
     init = (
         s6[:, 0],
         s6[:, 1],
@@ -209,9 +204,7 @@ def step(params: WorldParams, state: WorldState, magnitude_n, *, key) -> tuple[W
         vbx0 * c0 - vby0 * s0,
         vbx0 * s0 + vby0 * c0,
         s6[:, 5],
-        sliders.air.mass_kg,
-        sliders.air.compensation_kg,
-        pressure0,
+        sliders.air,
         sliders.grounded,
         state.lost,
         jnp.zeros((a, a), bool),
@@ -219,19 +212,19 @@ def step(params: WorldParams, state: WorldState, magnitude_n, *, key) -> tuple[W
         jnp.zeros((a,), bool),
         jnp.zeros((a,), jnp.int32),
         jnp.zeros((a,), dtype),
-        stage_trig(theta0, s6[:, 5], air_model.thrust_supply_factor(pressure0, air), wrench_full[2, 0]),
+        stage_trig(theta0, s6[:, 5], air_model.supply_factor(sliders.air, air), wrench_full[2, 0]),
     )
     tau_next = jnp.concatenate([wrench_full[2, 1:], jnp.zeros_like(wrench_full[2, :1])], axis=0)
     xs = (wrench_full[0], wrench_full[1], wrench_full[2], thrust_full, tau_next)
     carry, ys = jax.lax.scan(body, init, xs)
-    x, y, theta, vx, vy, r, mass_kg, comp_kg, _, grounded, lost, contact, n_contact, edge, n_edge, used_sum, _ = carry
+    x, y, theta, vx, vy, r, tank, grounded, lost, contact, n_contact, edge, n_edge, used_sum, _ = carry
     c, s = jnp.cos(theta), jnp.sin(theta)
     # Sliders lost before this step keep their state bit for bit.
     vbx = jnp.where(state.lost, vbx0, c * vx + s * vy)
     vby = jnp.where(state.lost, vby0, -s * vx + c * vy)
     new_sliders = sliders.replace(
         state=jnp.stack([x, y, theta, vbx, vby, r], axis=-1),
-        air=air_model.AirState(mass_kg=mass_kg, compensation_kg=comp_kg),
+        air=tank,
         grounded=grounded,
     )
     new_state = state.replace(
