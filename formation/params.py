@@ -38,6 +38,8 @@ PAPER_THRUSTER_POSITIONS_MM = (
 # Direction each nozzle points (the exhaust), DESIGN erratum 2: the force on the
 # slider is opposite to it.
 PAPER_NOZZLE_ANGLES_DEG = (0.0, 270.0, 180.0, 270.0, 180.0, 90.0, 0.0, 90.0)
+#: Thrusters per slider in the paper's layout (numbered 1..8 in scenario files).
+PAPER_N_THRUSTERS = len(PAPER_THRUSTER_POSITIONS_MM)
 PAPER_MAX_THRUST_N = 0.7  # Paper, Sec. "Actuation Mechanism" and Table: T_ub
 PAPER_MASS_KG = 4.436  # Paper, Table "System parameters"
 PAPER_INERTIA_KG_M2 = 1.092  # Paper, Table "System parameters" (DESIGN erratum 4)

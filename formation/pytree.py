@@ -11,6 +11,7 @@ import dataclasses
 from typing import Any, TypeVar
 
 import jax
+import jax.numpy as jnp
 
 T = TypeVar("T")
 
@@ -41,3 +42,9 @@ def pytree_dataclass(cls: type[T]) -> type[T]:
 
     cls.replace = replace  # type: ignore[attr-defined]
     return cls
+
+
+def where_tree(cond: Any, new: T, old: T) -> T:
+    """``jnp.where(cond, new, old)`` leaf by leaf over two pytrees of one structure
+    (``cond`` broadcasts against every leaf; a scalar selects whole trees)."""
+    return jax.tree.map(lambda n, o: jnp.where(cond, n, o), new, old)

@@ -64,25 +64,28 @@ import jax.numpy as jnp
 import numpy as np
 
 from formation import air as air_model
+from formation import world
+from formation.controllers import POLICIES
+from formation.pytree import where_tree
 from formation.scenario import Scenario, plan, sample
 from formation.tasks import SUCCEEDED, Failure, timeline
+from formation.thrusters import NO_MOTION
 
-#: Directed-motion index meaning "no motion" (``formation.thrusters``).
-NO_MOTION = 6
+
+def keys_of(seed: int, run_ids) -> jax.Array:
+    """``(len(run_ids), 2)`` keys: run ``i`` of ``seed`` gets ``fold_in(PRNGKey(seed), i)``.
+
+    A run's key depends on ``(seed, i)`` only, so chunks of a sweep give the
+    same keys as one big call and results do not depend on the chunking.
+    """
+    base = jax.random.PRNGKey(seed)
+    ids = jnp.asarray(np.asarray(run_ids, dtype=np.uint32))
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(ids)
 
 
 def run_keys(seed: int, start: int = 0, count: int = 1) -> jax.Array:
-    """Keys of runs ``start .. start + count - 1`` of a seed: ``fold_in(PRNGKey(seed), i)``.
-
-    Chunks of a sweep made with different ``start`` give the same keys as one
-    big call, so results do not depend on the chunking.
-    """
-    base = jax.random.PRNGKey(seed)
-    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(start, start + count, dtype=jnp.uint32))
-
-
-def _where_tree(cond, new, old):
-    return jax.tree.map(lambda n, o: jnp.where(cond, n, o), new, old)
+    """Keys of runs ``start .. start + count - 1`` of a seed (:func:`keys_of`)."""
+    return keys_of(seed, np.arange(start, start + count))
 
 
 def rollout(scenario: Scenario, key, *, record: bool = False, dtype=jnp.float32) -> dict:
@@ -97,9 +100,6 @@ def rollout(scenario: Scenario, key, *, record: bool = False, dtype=jnp.float32)
     Returns:
         dict of arrays (see the module docstring).
     """
-    from formation import world
-    from policies import POLICIES
-
     pl = plan(scenario)
     k_sample, k_fly = jax.random.split(key)
     wp, ws0, run = sample(scenario, k_sample, dtype=dtype)
@@ -141,7 +141,7 @@ def rollout(scenario: Scenario, key, *, record: bool = False, dtype=jnp.float32)
             ws=ws2,
             tl=tl2,
             end_time=jnp.where(verdict.ended, now, c["end_time"]),
-            final_ws=_where_tree(live, ws2, c["final_ws"]),
+            final_ws=where_tree(live, ws2, c["final_ws"]),
             reward_sum=c["reward_sum"] + verdict.reward,
         )
         if not record:

@@ -27,6 +27,8 @@ DIRECTED_MOTIONS: dict[str, tuple[int, ...]] = {
 #: Motion names in a fixed order; discrete actions index this tuple, and the
 #: action ``len(MOTION_NAMES)`` (= 6) is "all thrusters off".
 MOTION_NAMES: tuple[str, ...] = tuple(DIRECTED_MOTIONS)
+#: The directed-motion index that fires nothing (one past the named motions).
+NO_MOTION: int = len(MOTION_NAMES)
 
 
 def wrench_matrix(position_m: jnp.ndarray, nozzle_angle_rad: jnp.ndarray) -> jnp.ndarray:

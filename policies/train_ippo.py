@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from formation.env import FormationEnv, ippo, make_config
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -23,9 +24,6 @@ if str(ROOT) not in sys.path:
 def main(argv=None) -> int:
     import jax
     import numpy as np
-
-    from formation.env import FormationEnv, make_config
-    from formation.env import ippo
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="goto_v1")

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from formation.env import FormationEnv, ippo, make_config, parallel_env
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -27,8 +28,6 @@ def make_vec_env(scenario: str, action_mode: str, n_envs: int):
     """SuperSuit's SB3 vector env over ``n_envs`` copies of the PettingZoo env
     (agents that leave are replaced by zero observations: ``black_death``)."""
     import supersuit as ss
-
-    from formation.env import parallel_env
 
     env = parallel_env(scenario=scenario, action_mode=action_mode)
     env = ss.black_death_v3(env)
@@ -48,8 +47,6 @@ def export_actor(model) -> list[dict]:
 
 def main(argv=None) -> int:
     from stable_baselines3 import PPO
-
-    from formation.env import FormationEnv, ippo, make_config
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="goto_v1")

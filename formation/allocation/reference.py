@@ -23,6 +23,7 @@ import dataclasses
 
 import numpy as np
 import qpsolvers
+from formation.allocation.solver import default_weights
 
 #: piqp's first-try tolerances on the KKT residuals (its defaults are 1e-8 / 1e-9)
 #: and on the duality gap (defaults 1e-8 / 1e-9: too loose for a reference, since
@@ -93,8 +94,6 @@ def solve_reference(a, b, lb, ub, *, weights=None, tolerance: float = 1e-9) -> R
     lb = np.broadcast_to(np.asarray(lb, np.float64), (n,)).copy()
     ub = np.maximum(np.broadcast_to(np.asarray(ub, np.float64), (n,)), lb)
     if weights is None:
-        from formation.allocation.solver import default_weights
-
         weights = np.asarray(default_weights(a))
     w = np.asarray(weights, np.float64)
     x = _qp(np.eye(n), np.zeros(n), a, b, lb, ub, required=False)

@@ -79,7 +79,7 @@ def run(args) -> int:
     if result.trajectories_path:
         print(f"wrote {result.trajectories_path} (trajectories of runs {args.trajectories})")
     if args.record_run is not None:
-        from formation.sweep.record import record_rerun
+        from formation.viz.sweep_record import record_rerun
 
         rrd = Path(args.rerun) if args.rerun else Path(args.out).with_name(f"{Path(args.out).stem}.run{args.record_run}.rrd")
         msg = record_rerun(spec, args.record_run, rrd)

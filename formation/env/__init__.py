@@ -29,8 +29,8 @@ _EXPORTS = {
     "env_names": "formation.env.registry",
     "make_env": "formation.env.registry",
     "register_pettingzoo": "formation.env.registry",
-    "element_names": "formation.env.observe",
-    "obs_size": "formation.env.observe",
+    "element_names": "formation.controllers.observe",
+    "obs_size": "formation.controllers.observe",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -32,9 +32,11 @@ import jax.numpy as jnp
 
 from formation import world
 from formation.env import actions as act_mod
-from formation.env import observe
+from formation.controllers import observe
 from formation.env.config import EnvConfig
 from formation.pytree import pytree_dataclass
+from formation.scenario import Scenario, load, sample
+from formation.scenario.schema import N_THRUSTERS
 from formation.tasks import timeline
 from formation.tasks.base import Failure
 
@@ -69,8 +71,6 @@ class EnvState:
 
 def load_scenario(scenario):
     """A :class:`~formation.scenario.Scenario` from itself, a bundled name or a path."""
-    from formation.scenario import Scenario, load
-
     if isinstance(scenario, Scenario):
         return scenario
     return load(scenario)
@@ -111,8 +111,6 @@ class FormationEnv:
 
     @property
     def n_thrusters(self) -> int:
-        from formation.scenario.schema import N_THRUSTERS
-
         return N_THRUSTERS
 
     @property
@@ -142,8 +140,6 @@ class FormationEnv:
 
     # --- the functional API ---------------------------------------------------
     def _sample(self, key):
-        from formation.scenario import sample
-
         wp, ws, _run = sample(self.scenario, key, dtype=self.dtype)
         return wp, ws
 

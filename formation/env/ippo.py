@@ -16,14 +16,14 @@ Promises:
   bootstrap; episodes here are short).
 * :func:`save` / :func:`load` write and read the actor as ``.npz`` (weights
   plus metadata: action mode, observation size, the scenario's table size and
-  wrench reach), which ``policies`` loads as the ``trained`` policy.
+  wrench reach; :mod:`formation.controllers.weights`), which
+  :mod:`formation.controllers.trained` loads as the ``trained`` policy.
 * Deterministic for a given seed.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from typing import Callable
@@ -32,8 +32,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from formation.env.actions import N_MOTIONS
+from formation.controllers import weights
+from formation.env.actions import N_MOTIONS, wrench_reach
 from formation.env.functional import AutoReset, FormationEnv
+from formation.params import paper_thrusters
 
 
 @dataclasses.dataclass(frozen=True)
@@ -351,21 +353,13 @@ def make_evaluator(env: FormationEnv, *, n_episodes: int = 32) -> Callable:
 
 
 def save(path, params: dict, env: FormationEnv, cfg: PPOConfig | None = None, extra: dict | None = None) -> None:
-    """Write the actor to ``path`` (``.npz``): ``actor/<i>/w``, ``actor/<i>/b`` and
-    a JSON ``meta`` (action mode, obs size, table size, wrench reach, scenario, config)."""
-    from formation.params import paper_thrusters
-    from formation.env.actions import wrench_reach
-
-    arrays = {}
-    for i, layer in enumerate(params["actor"]):
-        arrays[f"actor/{i}/w"] = np.asarray(layer["w"], np.float32)
-        arrays[f"actor/{i}/b"] = np.asarray(layer["b"], np.float32)
+    """Write the actor to ``path`` in the :mod:`formation.controllers.weights`
+    format, with a ``meta`` of action mode, obs size, table size, wrench reach,
+    scenario and config."""
     meta = {
-        "format": 1,
         "action_mode": env.config.action_mode,
         "obs_size": env.obs_size,
         "n_slots": env.n_slots,
-        "n_layers": len(params["actor"]),
         "table_size_m": list(env.scenario.table.size_m),
         "wrench_reach": [float(v) for v in np.asarray(wrench_reach(paper_thrusters()))],
         "duration_s": env.duration_s,
@@ -373,13 +367,8 @@ def save(path, params: dict, env: FormationEnv, cfg: PPOConfig | None = None, ex
         "config": dataclasses.asdict(cfg) if cfg is not None else None,
         **(extra or {}),
     }
-    arrays["meta"] = np.asarray(json.dumps(meta))
-    np.savez(path, **arrays)
+    weights.write(path, params["actor"], meta)
 
 
-def load(path) -> tuple[list[dict], dict]:
-    """Read a file written by :func:`save`: ``(actor layers, meta)``."""
-    with np.load(path, allow_pickle=False) as f:
-        meta = json.loads(str(f["meta"]))
-        actor = [{"w": np.asarray(f[f"actor/{i}/w"]), "b": np.asarray(f[f"actor/{i}/b"])} for i in range(meta["n_layers"])]
-    return actor, meta
+#: Read a file written by :func:`save`: ``(actor layers, meta)``.
+load = weights.read

@@ -32,13 +32,14 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from formation.env import render as render_mod
 from formation.env import actions as act_mod
+from formation.env import render as render_mod
 from formation.env.actions import N_MOTIONS
-from formation.thrusters import motion_masks
 from formation.env.config import make_config
 from formation.env.functional import FormationEnv
+from formation.env.live import log_live
 from formation.env.packing import Packer
+from formation.thrusters import motion_masks
 
 RENDER_MODES = ("rgb_array", "human")
 
@@ -313,8 +314,6 @@ class FormationParallelEnv(ParallelEnv):
         return None
 
     def _render_human(self) -> None:
-        from formation.env.live import log_live
-
         self._logger = log_live(self, self._logger)
 
     def close(self) -> None:

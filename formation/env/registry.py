@@ -15,20 +15,22 @@ Promises:
 
 from __future__ import annotations
 
+import warnings
+
+from formation.scenario import bundled_names
+
 NAMESPACE = "formation"
 ENTRY_POINT = "formation.env.parallel:parallel_env"
 
 
 def env_names() -> tuple[str, ...]:
     """The versioned names of the bundled environments."""
-    from formation.scenario.loader import bundled_names
-
     return bundled_names()
 
 
 def make_env(name: str, **options):
     """The PettingZoo parallel env of a versioned name (or any scenario path)."""
-    from formation.env.parallel import parallel_env
+    from formation.env.parallel import parallel_env  # PettingZoo, imported on use
 
     return parallel_env(scenario=name, **options)
 
@@ -36,8 +38,6 @@ def make_env(name: str, **options):
 def register_pettingzoo() -> tuple[str, ...]:
     """Register every bundled environment with PettingZoo; returns the ids
     (empty if this PettingZoo has no ``register``)."""
-    import warnings
-
     try:
         from pettingzoo import register
     except ImportError:

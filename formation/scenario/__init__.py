@@ -8,7 +8,7 @@ The file format is documented in ``docs/scenarios.md``; errors are
 """
 
 from formation.scenario.dist import Fixed, Normal, Uniform
-from formation.scenario.errors import ScenarioError
+from formation.errors import ScenarioError
 from formation.scenario.loader import SCENARIO_DIR, TANK_RATING_BAR, bundled_names, from_dict, load, loads, resolve
 from formation.scenario.sample import Plan, RunParams, dispersed_fields, dispersion_names, plan, sample
 from formation.scenario.schema import (

@@ -22,7 +22,7 @@ import re
 import jax
 import jax.numpy as jnp
 
-from formation.scenario.errors import Where, check_range, number
+from formation.errors import Where, check_range, number
 
 #: Normal draws are truncated at this many standard deviations.
 NORMAL_TRUNCATION_SIGMAS = 3.0

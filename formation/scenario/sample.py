@@ -27,9 +27,11 @@ from formation.params import (
     paper_thrusters,
     PAPER_DIAMETER_M,
 )
+from formation.controllers import POLICIES
 from formation.pytree import pytree_dataclass
 from formation.scenario.dist import Dist, draw
-from formation.scenario.schema import ControllerSpec, Scenario
+from formation.scenario.schema import N_THRUSTERS, ControllerSpec, Scenario
+from formation.world import default_world_params, initial_world_state
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,8 +52,6 @@ class Plan:
 @functools.lru_cache(maxsize=64)
 def plan(scenario: Scenario) -> Plan:
     """The static controller plan of ``scenario``."""
-    from policies import POLICIES
-
     ctrls: list[ControllerSpec] = []
     assign = []
     for ph in scenario.phases:
@@ -110,13 +110,13 @@ def slider_params(scenario: Scenario, values: dict, dtype) -> SliderParams:
     for i, a in enumerate(scenario.agents):
         p = f"agents[{i}]"
         th = paper_thrusters(dtype)
-        closed = np.zeros(8, bool)
-        opened = np.zeros(8, bool)
+        closed = np.zeros(N_THRUSTERS, bool)
+        opened = np.zeros(N_THRUSTERS, bool)
         closed[[n - 1 for n in a.stuck_closed]] = True
         opened[[n - 1 for n in a.stuck_open]] = True
         th = th.replace(
-            thrust_scale=jnp.stack([values[f"{p}.thrust_scale[{k}]"] for k in range(8)]),
-            misalignment_rad=jnp.deg2rad(jnp.stack([values[f"{p}.misalignment_deg[{k}]"] for k in range(8)])),
+            thrust_scale=jnp.stack([values[f"{p}.thrust_scale[{k}]"] for k in range(N_THRUSTERS)]),
+            misalignment_rad=jnp.deg2rad(jnp.stack([values[f"{p}.misalignment_deg[{k}]"] for k in range(N_THRUSTERS)])),
             stuck_closed=jnp.asarray(closed),
             stuck_open=jnp.asarray(opened),
         )
@@ -129,8 +129,6 @@ def slider_params(scenario: Scenario, values: dict, dtype) -> SliderParams:
 
 def world_params(scenario: Scenario, values: dict, dtype):
     """``formation.world.WorldParams`` of one run from the drawn values."""
-    from formation.world import default_world_params
-
     t, s, d = scenario.table, scenario.sensing, scenario.disturbance
     n = scenario.n_agents
     timing = Timing(control_dt_s=scenario.control_dt_s)
@@ -181,8 +179,6 @@ def initial_states(scenario: Scenario, values: dict, dtype):
 
 def controller_gains(scenario: Scenario, dtype) -> tuple:
     """Gain arrays of every controller of :func:`plan` (in its order)."""
-    from policies import POLICIES
-
     info = {"control_dt_s": scenario.control_dt_s, "n_steps": scenario.n_steps, "dtype": dtype}
     return tuple(POLICIES[c.policy].arrays(c.gain_dict(), info) for c in plan(scenario).controllers)
 
@@ -200,8 +196,6 @@ def sample(scenario: Scenario, key, *, dtype=jnp.float32):
         ``formation.world.WorldParams``, its initial ``WorldState`` and
         :class:`RunParams` (controller gains, dispersion values by field path).
     """
-    from formation.world import initial_world_state
-
     values = _draw_all(scenario, key, dtype)
     wp = world_params(scenario, values, dtype)
     states, pressures = initial_states(scenario, values, dtype)

@@ -11,10 +11,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from formation.params import PAPER_N_THRUSTERS
 from formation.scenario.dist import Dist, Fixed
 
 #: Thrusters per slider in the paper's layout (numbered 1..8 in files).
-N_THRUSTERS = 8
+N_THRUSTERS = PAPER_N_THRUSTERS
 
 
 @dataclasses.dataclass(frozen=True)

@@ -19,6 +19,7 @@ from formation.sweep.spec import DEFAULT_CHUNK_SIZE, SweepSpec, parse_ids, run_k
 from formation.sweep.stats import Summary, format_summary, summarize, wilson_interval
 from formation.sweep.store import read_results
 from formation.sweep.vary import parse_override
+from formation.scenario import resolve
 
 
 def make_spec(scenario: str | Path, *, runs: int, seed: int = 0, vary: tuple[str, ...] = (),
@@ -33,8 +34,6 @@ def make_spec(scenario: str | Path, *, runs: int, seed: int = 0, vary: tuple[str
         ValueError: bad arguments (checked fully by :func:`run_sweep`).
     """
     import jax
-
-    from formation.scenario import resolve
 
     path = resolve(scenario)
     try:

@@ -20,6 +20,8 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
+import formation
+from formation.sweep.runner import get_runner
 from formation.sweep.spec import SweepSpec
 
 Columns = dict[str, np.ndarray]
@@ -31,8 +33,6 @@ RAY_MISSING = 'the ray backend needs Ray: pip install "formation[ray]"'
 
 def run_local(spec: SweepSpec, chunks: Iterable[tuple[int, int]]) -> Iterator[ChunkResult]:
     """Run the chunks one after another in this process."""
-    from formation.sweep.runner import get_runner
-
     runner = get_runner(spec)
     for start, stop in chunks:
         yield start, stop, runner(start, stop)
@@ -40,9 +40,6 @@ def run_local(spec: SweepSpec, chunks: Iterable[tuple[int, int]]) -> Iterator[Ch
 
 def _ray_chunk(spec: SweepSpec, start: int, stop: int) -> tuple[str, Columns]:
     """Body of the Ray task: the per-process cached runner on one chunk."""
-    import formation
-    from formation.sweep.runner import get_runner
-
     return formation.__version__, get_runner(spec)(start, stop)
 
 
@@ -83,8 +80,6 @@ class RayBackend:
 
     def run(self, spec: SweepSpec, chunks: Iterable[tuple[int, int]]) -> Iterator[ChunkResult]:
         """Submit the chunks and yield them as they finish."""
-        import formation
-
         ray = self.ray
         pending = list(chunks)[::-1]
         in_flight: dict = {}

@@ -24,6 +24,7 @@ import numpy as np
 import formation
 from formation.sweep import store
 from formation.sweep.backends import check_backend, make_backend
+from formation.sweep.runner import prepare, record_runs
 from formation.sweep.spec import SweepSpec
 from formation.sweep.stats import Summary, summarize
 
@@ -107,8 +108,6 @@ def run_sweep(
         ValueError: a bad scenario, ``--vary``, or ``--resume`` mismatch.
         KeyboardInterrupt: interrupted; the finished chunks stay in the parts.
     """
-    from formation.sweep.runner import prepare
-
     t0 = time.perf_counter()
     prepare(spec)  # validate scenario + overrides before anything starts
     out = Path(out)
@@ -148,8 +147,6 @@ def run_sweep(
     columns, _ = store.read_results(out)  # the rows as stored
     traj_path = None
     if trajectories:
-        from formation.sweep.runner import record_runs
-
         traj_path = store.trajectories_path(out)
         record_runs(spec, trajectories, traj_path, store.metadata(manifest))
     runs_computed = int(todo.size)

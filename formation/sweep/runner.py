@@ -24,8 +24,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from formation.rollout import failure_name, run_batch
+from formation.scenario import ScenarioError, from_dict
 from formation.sweep.spec import SweepSpec, run_keys
+from formation.sweep.store import atomic_write_table, columns_to_table
 from formation.sweep.vary import apply_overrides, blame, parse_override
+from formation.tasks import SUCCEEDED
 
 _SCENARIOS: dict = {}
 _RUNNERS: dict = {}
@@ -46,8 +50,6 @@ def prepare(spec: SweepSpec):
     key = (spec.scenario_text, spec.scenario_source, spec.scenario_name, spec.vary, spec.policy)
     if key in _SCENARIOS:
         return _SCENARIOS[key]
-    from formation.scenario import ScenarioError, from_dict
-
     overrides = tuple(parse_override(_normalise(v)) for v in spec.vary)
     try:
         doc = tomllib.loads(spec.scenario_text)
@@ -90,8 +92,6 @@ class ChunkRunner:
         return self.run_ids(ids, record=record)
 
     def run_ids(self, ids: np.ndarray, *, record: bool = False) -> dict[str, np.ndarray]:
-        from formation.rollout import run_batch
-
         n = len(ids)
         if not 1 <= n <= self.batch and not record:
             raise ValueError(f"a chunk holds 1..{self.batch} runs, got {n}")
@@ -122,9 +122,6 @@ def to_columns(scenario, seed: int, ids: np.ndarray, out: dict[str, np.ndarray])
     Returns:
         column name -> ``(R,)`` array (see ``docs/sweeps.md`` for the schema).
     """
-    from formation.rollout import failure_name
-    from formation.tasks import SUCCEEDED
-
     # ``reward_sum`` (an RL signal) is left out: its float32 sum differs in the
     # last bits between batch sizes (XLA vectorizes it differently), and rows
     # must be identical whatever the chunk size (docs/sweeps.md).
@@ -181,8 +178,6 @@ def record_runs(spec: SweepSpec, ids, path, meta: dict) -> None:
     The file has one row per (run, control step, agent); step 0 is the initial
     state (``docs/sweeps.md``). The same keys give the same runs as the sweep.
     """
-    from formation.sweep.store import atomic_write_table, columns_to_table
-
     runner = ChunkRunner(spec)
     ids = np.asarray(ids, np.int64)
     out = runner.run_ids(ids, record=True)

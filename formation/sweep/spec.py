@@ -18,9 +18,9 @@ import hashlib
 import json
 import math
 
-import jax
-import jax.numpy as jnp
 import numpy as np
+
+from formation.rollout import keys_of
 
 #: Default largest chunk (runs per compiled batch).
 DEFAULT_CHUNK_SIZE = 1024
@@ -102,11 +102,8 @@ class SweepSpec:
         return out
 
 
-def run_keys(seed: int, run_ids) -> jax.Array:
-    """``(len(run_ids), 2)`` keys: run ``i`` gets ``fold_in(PRNGKey(seed), i)``."""
-    base = jax.random.PRNGKey(seed)
-    ids = jnp.asarray(np.asarray(run_ids, dtype=np.uint32))
-    return jax.vmap(lambda i: jax.random.fold_in(base, i))(ids)
+#: ``run_keys(seed, run_ids)``: the keys of those runs (one definition, in the rollout).
+run_keys = keys_of
 
 
 def parse_ids(text: str | None, n_runs: int) -> tuple[int, ...]:

@@ -31,6 +31,8 @@ import re
 import tomllib
 from typing import Any
 
+from formation.scenario.schema import N_THRUSTERS
+
 #: Distribution calls an override may use (the scenario format's, ``formation.scenario.dist``).
 DIST_KINDS = ("uniform", "normal")
 
@@ -41,7 +43,6 @@ NAMED_ARRAYS = ("agents", "phases")
 #: Per-thruster agent fields a file may write as one value (broadcast to the 8
 #: thrusters) or leave out, with their defaults: ``FIELD[k]`` expands them.
 PER_THRUSTER = {"thrust_scale": 1.0, "misalignment_deg": 0.0}
-N_THRUSTERS = 8
 
 
 @dataclasses.dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from formation.scenario.errors import Where, string
+from formation.errors import Where, string
 
 
 def agent_index(where: Where, raw, ctx) -> int:

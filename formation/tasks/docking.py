@@ -34,7 +34,7 @@ import jax.numpy as jnp
 
 from formation import dynamics
 from formation.pytree import pytree_dataclass
-from formation.scenario.errors import Where, check_table, number
+from formation.errors import Where, check_table, number
 from formation.tasks.base import Failure, TaskStep, Task, budget_failure, combine_failure, hold_context, team_reward
 from formation.tasks.common import agent_index
 from formation.world.sensing import wrap_angle

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 
 from formation import air as air_model
 from formation.pytree import pytree_dataclass
-from formation.scenario.errors import Where, boolean, check_table, number
+from formation.errors import Where, boolean, check_table, number
 from formation.tasks.base import Failure, TaskStep, Task, budget_failure, combine_failure, hold_context, team_reward
 
 FLY_FIELDS = ("duration_s", "allow_edge_contact", "allow_collisions")

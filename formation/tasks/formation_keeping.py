@@ -30,7 +30,7 @@ import jax.numpy as jnp
 
 from formation import dynamics
 from formation.pytree import pytree_dataclass
-from formation.scenario.errors import Where, array, check_table, number, string
+from formation.errors import Where, array, check_table, number, string
 from formation.tasks.base import TaskStep, Task, budget_failure, hold_context, team_reward
 from formation.tasks.common import agent_index
 

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 
 from formation import dynamics
 from formation.pytree import pytree_dataclass
-from formation.scenario.errors import Where, check_table, number
+from formation.errors import Where, check_table, number
 from formation.tasks.base import Failure, TaskStep, Task, budget_failure, hold_context, team_reward
 
 FIELDS = ("radius_m", "max_rel_speed_m_s", "hold_s")

@@ -38,7 +38,8 @@ import math
 import jax
 import jax.numpy as jnp
 
-from formation.pytree import pytree_dataclass
+from formation.pytree import pytree_dataclass, where_tree
+from formation.tasks import TASKS
 from formation.tasks.base import ACTIVE, FAILED, NOT_REACHED, SUCCEEDED, Failure
 
 #: Timeout tolerance, as a fraction of the control step.
@@ -97,13 +98,7 @@ class TimelineStep:
     metrics: tuple
 
 
-def _where_tree(cond, new, old):
-    return jax.tree.map(lambda n, o: jnp.where(cond, n, o), new, old)
-
-
 def _tasks(scenario):
-    from formation.tasks import TASKS
-
     return [TASKS[ph.task] for ph in scenario.phases]
 
 
@@ -157,7 +152,7 @@ def step(scenario, tl: TimelineState, wp, ws, events) -> tuple[TimelineState, Ti
     # (what a switch does under vmap anyway); the rewards keep the tasks' dtype.
     index = jnp.minimum(tl.phase, n)
     judged_by = [tasks[i].step(phases[i].criteria, tl.task_states[i], wp, ws, events, phase_time) for i in range(n)]
-    states = tuple(_where_tree(index == i, ts, tl.task_states[i]) for i, (ts, _) in enumerate(judged_by))
+    states = tuple(where_tree(index == i, ts, tl.task_states[i]) for i, (ts, _) in enumerate(judged_by))
     success, failure, reward = jnp.asarray(False), jnp.asarray(0, jnp.int32), judged_by[0][1].reward
     for i, (_, out) in enumerate(judged_by):
         here = index == i
@@ -192,7 +187,7 @@ def step(scenario, tl: TimelineState, wp, ws, events) -> tuple[TimelineState, Ti
     starting = succeeded & (next_phase < n)
     q = jnp.clip(next_phase, 0, n - 1)
     started = jax.lax.switch(q, [start(i) for i in range(n)], states)
-    states = _where_tree(starting, started, states)
+    states = where_tree(starting, started, states)
     status = status.at[q].set(jnp.where(starting, ACTIVE, status[q]))
     start_s = tl.start_s.at[q].set(jnp.where(starting, now, tl.start_s[q]))
     new_tl = TimelineState(

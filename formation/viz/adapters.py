@@ -16,7 +16,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from formation.viz.types import Event, VizMeta, VizTrajectory
+from formation import air as air_model
+from formation.params import PAPER_DIAMETER_M, default_air
+from formation.rollout import failure_name
+from formation.tasks import FAILED, SUCCEEDED
+from formation.viz.task_geometry import task_geometry
+from formation.viz.types import Event, PhaseGeometry, VizMeta, VizTrajectory
 
 
 def _np(x):
@@ -54,9 +59,6 @@ def meta_from_scenario(scenario, **overrides) -> VizMeta:
     """A :class:`VizMeta` from a ``formation.scenario.Scenario`` (names, table,
     control step, sensing; phases by name, their geometry comes per time from
     :func:`formation.viz.task_geometry.task_geometry`)."""
-    from formation.params import PAPER_DIAMETER_M
-    from formation.viz.types import PhaseGeometry
-
     fields = dict(
         agent_names=scenario.agent_names,
         table_size_m=tuple(scenario.table.size_m),
@@ -165,8 +167,6 @@ def trajectory_from_steps(
         A :class:`VizTrajectory` with ``K + 1`` states; the valve pattern per
         substep if the world traced substeps, else the per-step duty.
     """
-    from formation import air as air_model
-
     states_ws = [initial_state] + [s for s, _ in steps]
     events = [e for _, e in steps]
     time_s = np.asarray([float(np.asarray(w.time_s)) for w in states_ws])
@@ -208,9 +208,6 @@ def _air_used_kg(pressure_bar: np.ndarray) -> np.ndarray:
     with the default air model in float64."""
     import jax
 
-    from formation import air as air_model
-    from formation.params import default_air
-
     air = jax.tree.map(lambda x: np.asarray(x, np.float64), default_air())
     mass = np.asarray(air_model.mass_from_pressure(np.asarray(pressure_bar, np.float64), air))
     return mass[:1] - mass
@@ -234,10 +231,6 @@ def trajectory_from_rollout(outputs: dict, scenario, run: int | None = None) -> 
     Raises:
         ValueError: the outputs were made without ``record=True``.
     """
-    from formation.rollout import failure_name
-    from formation.tasks import FAILED, SUCCEEDED
-    from formation.viz.task_geometry import task_geometry
-
     if "traj/state" not in outputs:
         raise ValueError("rollout outputs hold no trajectory: run them with record=True")
     o = {k: (np.asarray(v)[run] if run is not None else np.asarray(v)) for k, v in outputs.items()}
@@ -286,8 +279,6 @@ def trajectory_from_rollout(outputs: dict, scenario, run: int | None = None) -> 
             _, _, index, metric = key.split("/", 3)
             label = f"{_entity_name(scenario.phases[int(index)].name)}.{_entity_name(metric)}"
             metrics[label] = np.concatenate([[np.nan], value.astype(np.float64)])
-
-    from formation.params import PAPER_DIAMETER_M
 
     ports, slots, zones, labels = task_geometry(
         scenario.phases, time_s, states, phase, np.full(len(names), PAPER_DIAMETER_M / 2), names

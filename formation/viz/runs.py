@@ -23,8 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-from formation.viz.adapters import events_from_steps, meta_from_scenario, trajectory_from_rollout
+from formation.params import PAPER_DIAMETER_M
+from formation.sweep import SweepSpec, read_results
+from formation.sweep.runner import ChunkRunner
+from formation.viz.adapters import _air_used_kg, _rising, events_from_steps, meta_from_scenario, trajectory_from_rollout
 from formation.viz.recorder import record
+from formation.viz.task_geometry import task_geometry
 from formation.viz.types import VizTrajectory
 
 
@@ -82,8 +86,6 @@ def spec_from_results(path: str | os.PathLike):
         FileNotFoundError: no such file.
         ValueError: the file lacks the sweep metadata.
     """
-    from formation.sweep import SweepSpec, read_results
-
     columns, meta = read_results(path)
     if "scenario" not in meta or "sweep" not in meta:
         raise ValueError(f"{path}: no formation.scenario / formation.sweep metadata; cannot re-fly its runs")
@@ -117,8 +119,6 @@ def record_sweep_runs(
         run_ids: run ids ``i`` (keys ``fold_in(PRNGKey(seed), i)``).
         path, spawn, recording_id, trail_s: as in :func:`record_rollout`.
     """
-    from formation.sweep.runner import ChunkRunner
-
     runner = ChunkRunner(spec)
     ids = np.asarray(sorted(set(int(i) for i in run_ids)), np.int64)
     out = runner.run_ids(ids, record=True)
@@ -152,8 +152,6 @@ def trajectory_from_table(columns: dict[str, np.ndarray], run_id: int, scenario)
     time_s = col("time_s")[:, 0]
     n_thr = sum(1 for k in columns if k.startswith("valve_open_fraction.T"))
     duty = np.stack([col(f"valve_open_fraction.T{k + 1}") for k in range(n_thr)], axis=-1)[1:]
-    from formation.viz.adapters import _air_used_kg, _rising
-
     pressure = col("pressure_bar")
     events = events_from_steps(
         time_s[1:], names, edge_hit=col("edge_hit", bool)[1:],
@@ -163,9 +161,6 @@ def trajectory_from_table(columns: dict[str, np.ndarray], run_id: int, scenario)
     # it to the step that starts there (the recorder's convention).
     phase = col("phase", np.int64)[:, 0]
     phase = np.concatenate([phase[1:], phase[-1:]])
-    from formation.params import PAPER_DIAMETER_M
-    from formation.viz.task_geometry import task_geometry
-
     ports, slots, zones, labels = task_geometry(
         scenario.phases, time_s, states, phase, np.full(a, PAPER_DIAMETER_M / 2), names
     )

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 
 from formation import air as air_model
 from formation import pwm
+from formation.allocation import allocate
 from formation.thrusters import actual_wrench_matrix, directed_motion_command
 from formation.world.contact import bumper_edges_xy, disc_contacts_xy, drop_edges_xy
 from formation.world.params import WorldParams, check_agent_axis, tilt_accel_m_s2
@@ -269,8 +270,6 @@ def step_wrench(params: WorldParams, state: WorldState, wrench, *, key) -> tuple
     Returns:
         As :func:`step`; ``events.saturated`` is the allocator's flag.
     """
-    from formation.allocation import allocate  # lazy: a separate layer
-
     wrench = jnp.asarray(wrench, params.dtype)
     if wrench.shape != (params.n_agents, 3):
         raise ValueError(f"wrench must have shape ({params.n_agents}, 3), got {wrench.shape}")

@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from policies.trained import TRAINED, TRAINED_MOTION
+from formation.controllers.trained import TRAINED, TRAINED_MOTION
 
 
 @pytest.fixture
 def registered():
     """The policies registry, which lists the trained policies by name."""
-    from policies import POLICIES
+    from formation.controllers import POLICIES
 
     for p in (TRAINED, TRAINED_MOTION):
         assert POLICIES[p.name] is p

@@ -38,7 +38,7 @@ def test_ippo_beats_random(small_env, trained):
 
 
 def test_saved_actor_loads_as_trained_policy(small_env, trained, tmp_path):
-    from policies.trained import TRAINED
+    from formation.controllers.trained import TRAINED
     from formation.world import sense
 
     params, _ = trained

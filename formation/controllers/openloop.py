@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from formation.thrusters import DIRECTED_MOTIONS, MOTION_NAMES
-from policies.base import Gain, Policy
+from formation.controllers.base import Gain, Policy
 
 NO_MOTION = len(MOTION_NAMES)
 

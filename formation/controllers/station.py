@@ -6,14 +6,14 @@ command a body wrench that ``formation.world.step_wrench`` allocates to the
 thrusters. The design model is the paper's double integrator per axis
 (``x'' = f/m``, ``theta'' = tau/I``) with the nominal mass and inertia; the
 closing speed and yaw rate are limited by a cascade (see
-:func:`policies.base.tracking_accel`).
+:func:`formation.controllers.base.tracking_accel`).
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-from policies.base import (
+from formation.controllers.base import (
     Gain,
     Policy,
     attitude_torque,

@@ -1,12 +1,15 @@
 """Validation errors that name the file, the dotted field path and the value.
 
-Every check in :mod:`formation.scenario.loader` raises :class:`ScenarioError`
-with a message of the form::
+Every check of a scenario file (:mod:`formation.scenario`, and the task and
+controller tables that :mod:`formation.tasks` and :mod:`formation.controllers`
+parse themselves) raises :class:`ScenarioError` with a message of the form::
 
     scenarios/x.toml: agents[1].pressure_bar = -3.0: must be >= 0
 
 :class:`Where` carries the file and the path while the loader walks the TOML
-tree, so each check only states what is wrong.
+tree, so each check only states what is wrong. This module is part of the core
+layer (it imports nothing of the project), so every layer that reads part of a
+file can use it (``docs/architecture.md``).
 """
 
 from __future__ import annotations

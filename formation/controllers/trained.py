@@ -3,12 +3,12 @@
 
 Promises:
 
-* ``path`` names an ``.npz`` written by :func:`formation.env.ippo.save` (or
-  ``policies/train_sb3.py``): an absolute path, one relative to the working
+* ``path`` names an ``.npz`` in the :mod:`formation.controllers.weights` format
+  (written by :func:`formation.env.ippo.save` or ``policies/train_sb3.py``): an absolute path, one relative to the working
   directory, or a file name in ``policies/trained/``.
 * ``prepare`` loads the file once (outside traced code) into gain arrays;
   ``act`` rebuilds the agent's observation vector exactly as the env does
-  (:func:`formation.env.observe.flatten`) and runs the actor's mean action.
+  (:func:`formation.controllers.observe.flatten`) and runs the actor's mean action.
   ``trained`` scales it by the wrench reach stored in the file (newtons);
   ``trained_motion`` takes the argmax motion.
 * ``validate`` fails a scenario whose file is missing or was trained in
@@ -21,13 +21,14 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from formation.env import observe
-from policies.base import Gain, Policy
+from formation.controllers import observe, weights
+from formation.controllers.base import Gain, Policy
+from formation.thrusters import NO_MOTION
 
-#: Where bundled trained parameters live.
-TRAINED_DIR = Path(__file__).resolve().parent
+#: Where bundled trained parameters live: the ``policies/trained/`` data folder
+#: beside the training scripts (``docs/policies.md``), not code.
+TRAINED_DIR = Path(__file__).resolve().parents[2] / "policies" / "trained"
 DEFAULT_FILE = "goto_v1_wrench.npz"
 
 
@@ -43,9 +44,7 @@ def resolve(path: str) -> Path:
 
 
 def _prepare(gains: dict, info: dict) -> dict:
-    from formation.env.ippo import load
-
-    actor, meta = load(resolve(gains["path"]))
+    actor, meta = weights.read(resolve(gains["path"]))
     dtype = info["dtype"]
     out = {f"actor/{i}/{k}": jnp.asarray(layer[k], jnp.float32) for i, layer in enumerate(actor) for k in ("w", "b")}
     out["wrench_reach"] = jnp.asarray(meta["wrench_reach"], dtype)
@@ -75,15 +74,13 @@ def _act_wrench(gains, obs, ctx):
 
 def _act_motion(gains, obs, ctx):
     m = jnp.argmax(_actor_out(gains, obs, ctx)).astype(jnp.int32)
-    return jnp.where(ctx.active, m, 6)
+    return jnp.where(ctx.active, m, NO_MOTION)
 
 
 def _validator(mode: str):
     def validate(where, gains):
-        from formation.env.ippo import load
-
         try:
-            _, meta = load(resolve(gains["path"]))
+            _, meta = weights.read(resolve(gains["path"]))
         except (FileNotFoundError, OSError, KeyError, ValueError) as exc:
             where.key("path").fail(gains["path"], f"cannot load a trained policy: {exc}")
         if meta["action_mode"] != mode:

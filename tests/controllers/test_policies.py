@@ -13,7 +13,7 @@ import pytest
 from formation.tasks.base import PolicyContext
 from formation.thrusters import DIRECTED_MOTIONS, MOTION_NAMES
 from formation.world import Observation
-from policies import POLICIES, rc_schedule
+from formation.controllers import POLICIES, rc_schedule
 
 A, K = 3, 2
 
@@ -105,7 +105,7 @@ def test_pose_trackers_converge(name):
 
 
 def test_lqr_gains_closed_form():
-    from policies.station import lqr_gains
+    from formation.controllers.station import lqr_gains
 
     kp, kv = lqr_gains(4.0, 0.0, 1.0)
     # CARE of the double integrator with Q = diag(4, 0), R = 1: K = [2, 2].

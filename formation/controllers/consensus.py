@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from policies.base import Gain, Policy, attitude_torque, clip_norm, common_limits, rot, saturate_wrench, to_body, to_inertial
+from formation.controllers.base import Gain, Policy, attitude_torque, clip_norm, common_limits, rot, saturate_wrench, to_body, to_inertial
 
 
 def _mean_over(mask, values):

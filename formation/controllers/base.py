@@ -1,7 +1,7 @@
 """The policy record, its gains, and helpers shared by the controllers.
 
 A policy is a :class:`Policy` record registered by name in
-:data:`policies.POLICIES`. It is written for **one agent** and ``vmap``-ed over
+:data:`formation.controllers.POLICIES`. It is written for **one agent** and ``vmap``-ed over
 agents and environments by the caller:
 
     act(gains, obs, ctx) -> wrench (3,)   body [f_x (N), f_y (N), tau (N m)]

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from policies.base import Gain, Policy, attitude_torque, clip_norm, common_limits, saturate_wrench, wrap
+from formation.controllers.base import Gain, Policy, attitude_torque, clip_norm, common_limits, saturate_wrench, wrap
 from formation.params import PAPER_DIAMETER_M
 
 
