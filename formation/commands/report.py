@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
+from formation.commands import args as args_
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "report",
         help="summary table (and PNG figures) of a sweep's results file",
-        description="Print the summary of a results file written by `formation sweep`; "
+        description="Print the summary of a results file written by formation sweep; "
         "with --figures, also draw success against each dispersed parameter and "
         "histograms of time to success and air used.",
     )
     p.add_argument("results", help="results file (.parquet) from formation sweep")
-    p.add_argument("--figures", default=None, metavar="DIR", help="write sweep_*.png figures here")
+    p.add_argument("--figures", type=args_.output_dir, default=None, metavar="DIR", help="write sweep_*.png figures here")
     p.set_defaults(func=run)
 
 

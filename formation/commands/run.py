@@ -14,16 +14,29 @@ import argparse
 import importlib.util
 import math
 
+from pathlib import Path
+
+from formation.commands import args as args_
+from formation.progress import status_line
+
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("run", help="fly one run of a scenario; print phase outcomes, time, air per agent, collisions")
+    p = sub.add_parser(
+        "run",
+        help="fly one run of a scenario; print phase outcomes, time, air per agent, collisions",
+        description="Fly run I of seed S of a scenario (the same run as row I of a sweep with seed S) "
+        "and print each phase's outcome and each agent's air, collisions and state. "
+        "Exit status 0 when the mission succeeded, 1 when it failed, 2 for a user error.",
+    )
     p.add_argument("scenario", metavar="SCENARIO", help="a scenario file (TOML) or a bundled name, e.g. docking_v1")
-    p.add_argument("--seed", type=int, default=0, help="seed of the run keys (default 0)")
-    p.add_argument("--run", type=int, default=0, help="run index under the seed, as in a sweep (default 0)")
+    p.add_argument("--seed", type=args_.seed, default=0, help="seed of the run keys, in [0, 2**32) (default 0)")
+    p.add_argument("--run", type=args_.nonnegative_int, default=0, help="run index under the seed, as in a sweep (default 0)")
     p.add_argument("--float64", action="store_true", help="fly in float64 instead of float32")
     p.add_argument("--dispersion", action="store_true", help="also print the dispersed values drawn for the run")
-    p.add_argument("--rerun", metavar="OUT.rrd", default=None, help="record the run to a rerun file")
-    p.add_argument("--spawn", action="store_true", help="stream the run to a new rerun viewer")
+    p.add_argument("--rerun", metavar="OUT.rrd", type=args_.output_file, default=None, help="record the run to a rerun file")
+    p.add_argument("--spawn", action="store_true",
+                   help="stream the run to a new rerun viewer (without a display: a warning, and the recording "
+                   "goes to --rerun or SCENARIO.seedS.runI.rrd)")
     p.set_defaults(func=run)
 
 
@@ -45,8 +58,6 @@ def run(args: argparse.Namespace) -> int:
     from formation.scenario import load
     from formation.tasks import FAILED, NOT_REACHED, SUCCEEDED
 
-    if args.run < 0:
-        raise ValueError(f"--run = {args.run}: must be >= 0")
     record = bool(args.rerun or args.spawn)
     if record and not _viz_available():
         raise ValueError("visualization not installed (formation.viz is missing): drop --rerun/--spawn")
@@ -86,8 +97,15 @@ def run(args: argparse.Namespace) -> int:
                 print(f"{k:<36} {v:12.5g}")
     if record:
         from formation.viz import record_rollout
+        from formation.viz.recorder import display_available
+        from formation.viz.runs import run_recording_id
 
-        path = record_rollout(out, scenario, path=args.rerun, spawn=args.spawn)
+        path = args.rerun
+        if args.spawn and path is None and not display_available():
+            path = Path(f"{scenario.name}.seed{args.seed}.run{args.run}.rrd")  # keep what --spawn would show
+        with status_line(f"recording run {args.run}"):
+            path = record_rollout(out, scenario, path=path, spawn=args.spawn,
+                                  recording_id=run_recording_id(scenario.name, args.seed, args.run))
         if path is not None:
             print(f"\nrecorded to {path}")
     return 0 if bool(out["success"]) else 1

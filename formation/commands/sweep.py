@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from formation.commands import args as args_
+
 EPILOG = """\
 dispersions (--vary, repeatable; docs/sweeps.md):
   NAME is a scenario field as written in the TOML file, dotted; agents by name,
@@ -32,23 +34,26 @@ def add_parser(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scenario", help="scenario file (.toml) or bundled scenario name")
-    p.add_argument("--runs", type=int, default=100, metavar="N", help="number of runs (default 100)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="sweep seed; run i uses fold_in(PRNGKey(S), i)")
+    p.add_argument("--runs", type=args_.positive_int, default=100, metavar="N", help="number of runs (default 100)")
+    p.add_argument("--seed", type=args_.seed, default=0, metavar="S",
+                   help="sweep seed in [0, 2**32); run i uses fold_in(PRNGKey(S), i)")
     p.add_argument("--vary", action="append", default=[], metavar="NAME=DIST",
                    help="set a scenario field to a distribution or value (repeatable; below)")
     p.add_argument("--policy", default=None, metavar="NAME", help="fly every agent with this policy")
-    p.add_argument("--chunk-size", type=int, default=None, metavar="K",
-                   help="runs per batched chunk (default: at most 1024, evened out)")
+    p.add_argument("--chunk-size", type=args_.positive_int, default=None, metavar="K",
+                   help="runs per batched chunk (default: about N/20, 32 to 1024, evened out)")
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--address", default=None, metavar="ADDR", help="Ray cluster address (default: start a local Ray)")
-    p.add_argument("--num-cpus", type=int, default=None, metavar="C", help="CPUs of a local Ray (default: all)")
+    p.add_argument("--connect-timeout", type=args_.positive_float, default=None, metavar="S",
+                   help="give up on --address after S seconds (default 15)")
+    p.add_argument("--num-cpus", type=args_.positive_int, default=None, metavar="C", help="CPUs of a local Ray (default: all)")
     p.add_argument("--resume", action="store_true", help="continue the interrupted sweep in OUT.parts/")
     p.add_argument("--trajectories", default=None, metavar="IDS",
                    help="record these runs' trajectories, e.g. 0,5,10-12, to <stem>.trajectories.parquet")
-    p.add_argument("--record-run", type=int, default=None, metavar="I", help="write a rerun recording of run I")
-    p.add_argument("--rerun", default=None, metavar="FILE.rrd", help="where --record-run writes (default <stem>.run<I>.rrd)")
-    p.add_argument("--out", required=True, metavar="FILE.parquet", help="results file")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--record-run", type=args_.nonnegative_int, default=None, metavar="I", help="write a rerun recording of run I")
+    p.add_argument("--rerun", type=args_.output_file, default=None, metavar="FILE.rrd", help="where --record-run writes (default <stem>.run<I>.rrd)")
+    p.add_argument("--out", type=args_.output_file, required=True, metavar="FILE.parquet", help="results file")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or status lines")
     p.set_defaults(func=run)
 
 
@@ -56,12 +61,12 @@ def run(args) -> int:
     from pathlib import Path
 
     from formation.sweep import make_spec, run_sweep
-    from formation.sweep.spec import DEFAULT_CHUNK_SIZE, parse_ids
+    from formation.sweep.spec import parse_ids
     from formation.sweep.stats import format_summary
 
     spec = make_spec(
         args.scenario, runs=args.runs, seed=args.seed, vary=tuple(args.vary), policy=args.policy,
-        chunk_size=args.chunk_size or DEFAULT_CHUNK_SIZE,
+        chunk_size=args.chunk_size,
     )
     trajectories = parse_ids(args.trajectories, spec.n_runs)
     if args.record_run is not None and not 0 <= args.record_run < spec.n_runs:
@@ -71,17 +76,16 @@ def run(args) -> int:
     result = run_sweep(
         spec, args.out, backend=args.backend, address=args.address, num_cpus=args.num_cpus,
         resume=args.resume, trajectories=trajectories, progress=not args.quiet,
+        connect_timeout_s=args.connect_timeout,
     )
     print(format_summary(result.summary))
-    rate = result.runs_computed / result.wall_s if result.wall_s > 0 else float("nan")
-    print(f"\nwrote {result.path} ({spec.n_runs} rows; {result.runs_computed} runs flown in "
-          f"{result.wall_s:.1f} s, {rate:.3g} runs/s incl. compile)")
+    print(f"\nwrote {result.path} ({spec.n_runs} rows; {result.timing_line()})")
     if result.trajectories_path:
         print(f"wrote {result.trajectories_path} (trajectories of runs {args.trajectories})")
     if args.record_run is not None:
         from formation.viz.sweep_record import record_rerun
 
         rrd = Path(args.rerun) if args.rerun else Path(args.out).with_name(f"{Path(args.out).stem}.run{args.record_run}.rrd")
-        msg = record_rerun(spec, args.record_run, rrd)
+        msg = record_rerun(spec, args.record_run, rrd, progress=not args.quiet)
         print(msg, file=sys.stderr if msg.startswith("skipped") else sys.stdout)
     return 0

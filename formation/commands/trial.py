@@ -4,10 +4,19 @@ from __future__ import annotations
 
 import argparse
 
+from formation.commands import args as args_
+
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("trial", help="reproduce the paper's initial trial (200 bar, RC, ~7 min)")
-    p.add_argument("--pressure-bar", type=float, default=200.0, help="initial tank pressure (default 200)")
+    p = sub.add_parser(
+        "trial",
+        help="reproduce the paper's initial trial (200 bar, RC, ~7 min)",
+        description="Fly the paper's initial trial: one Slider from a full tank, thrusters open about "
+        "30 % of the time, until the air bearings ground it; print the flight time (the paper: about "
+        "7 minutes), the mean open valves and the air used (docs/air.md).",
+    )
+    p.add_argument("--pressure-bar", type=args_.positive_float, default=200.0,
+                   help="initial tank pressure, bar, at most the 300 bar rating (default 200)")
     p.add_argument("--float64", action="store_true", help="fly in float64 instead of float32")
     p.set_defaults(func=run)
 

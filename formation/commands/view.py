@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from formation.commands import args as args_
+
 EPILOG = """\
 examples:
   formation view docking.parquet --runs 0,5,9               # re-fly runs 0, 5, 9 -> docking.view.rrd
@@ -13,7 +15,8 @@ examples:
 Runs are re-flown from their keys fold_in(PRNGKey(seed), i) with the sweep's
 stored scenario, --vary and --policy, so they are the sweep's runs. Several
 runs go into one recording under the entity roots run_<id>, one viewer tab each.
-Open the file with `rerun FILE.rrd`.
+Open the file with: rerun FILE.rrd. Without a display, --spawn warns and
+only writes the file.
 """
 
 
@@ -26,16 +29,16 @@ def add_parser(subparsers) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("results", help="a results file written by `formation sweep` (.parquet)")
+    p.add_argument("results", help="a results file written by formation sweep (.parquet)")
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--runs", metavar="IDS", help="run ids, e.g. 0,5,10-12")
-    which.add_argument("--failed", type=int, metavar="K", help="the first K failed runs")
-    p.add_argument("--out", default=None, metavar="FILE.rrd", help="recording to write (default <stem>.view.rrd)")
+    which.add_argument("--failed", type=args_.positive_int, metavar="K", help="the first K failed runs")
+    p.add_argument("--out", type=args_.output_file, default=None, metavar="FILE.rrd", help="recording to write (default <stem>.view.rrd)")
     p.add_argument("--spawn", action="store_true", help="also stream to a new native viewer")
     p.add_argument("--stored", action="store_true",
                    help="draw the stored <stem>.trajectories.parquet instead of re-flying "
                    "(no contacts or task metrics in those)")
-    p.add_argument("--trail-s", type=float, default=20.0, metavar="S", help="trail length behind each slider, s")
+    p.add_argument("--trail-s", type=args_.positive_float, default=20.0, metavar="S", help="trail length behind each slider, s")
     p.set_defaults(func=run)
 
 
@@ -65,16 +68,20 @@ def select_runs(columns, runs: str | None, failed: int | None) -> list[int]:
 def run(args) -> int:
     from pathlib import Path
 
+    from formation.progress import status_line
     from formation.viz.runs import record_sweep_runs, spec_from_results
 
     results = Path(args.results)
     spec, columns = spec_from_results(results)
     ids = select_runs(columns, args.runs, args.failed)
     out = Path(args.out) if args.out else results.with_name(f"{results.stem}.view.rrd")
+    runs = ",".join(str(i) for i in ids)
     if args.stored:
-        path = _record_stored(results, spec, ids, out, spawn=args.spawn, trail_s=args.trail_s)
+        with status_line(f"recording the stored runs {runs}"):
+            path = _record_stored(results, spec, ids, out, spawn=args.spawn, trail_s=args.trail_s)
     else:
-        path = record_sweep_runs(spec, ids, path=out, spawn=args.spawn, trail_s=args.trail_s)
+        with status_line(f"re-flying runs {runs} (compile, then flight) and recording them"):
+            path = record_sweep_runs(spec, ids, path=out, spawn=args.spawn, trail_s=args.trail_s)
     ok = {int(i): bool(s) for i, s in zip(columns["run_id"], columns["success"])}
     shown = ", ".join(f"{i} ({'success' if ok.get(i) else 'failure'})" for i in ids)
     print(f"wrote {path}: runs {shown}; open it with `rerun {path}`")
@@ -86,7 +93,7 @@ def _record_stored(results, spec, ids, out, *, spawn, trail_s):
     from formation.sweep.store import trajectories_path
     from formation.viz import record
     from formation.viz.adapters import meta_from_scenario
-    from formation.viz.runs import run_root, trajectory_from_table
+    from formation.viz.runs import run_recording_id, run_root, trajectory_from_table
 
     stored = trajectories_path(results)
     if not stored.exists():
@@ -95,7 +102,7 @@ def _record_stored(results, spec, ids, out, *, spawn, trail_s):
     scenario = prepare(spec)
     runs = {run_root(i) if len(ids) > 1 else "": trajectory_from_table(columns, i, scenario) for i in ids}
     return record(runs, meta_from_scenario(scenario), path=out, spawn=spawn, trail_s=trail_s,
-                  recording_id=f"{spec.scenario_name}-seed{spec.seed}")
+                  recording_id=run_recording_id(spec.scenario_name, spec.seed, ids))
 
 
 def read_results_any(path):

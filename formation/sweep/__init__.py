@@ -23,7 +23,7 @@ from formation.scenario import resolve
 
 
 def make_spec(scenario: str | Path, *, runs: int, seed: int = 0, vary: tuple[str, ...] = (),
-              policy: str | None = None, chunk_size: int = DEFAULT_CHUNK_SIZE) -> SweepSpec:
+              policy: str | None = None, chunk_size: int | None = None) -> SweepSpec:
     """A :class:`SweepSpec` from a scenario path or bundled name.
 
     Reads the scenario's text (it is stored in the results file and shipped to

@@ -8,7 +8,11 @@ Promises:
 * The columns of a chunk depend only on the :class:`~formation.sweep.spec.SweepSpec`
   and the run ids, never on the backend, the worker or the order.
 * Ray is optional. Without it, asking for it raises a ``ValueError`` that says
-  ``pip install "formation[ray]"``. Each Ray worker process compiles the
+  ``pip install "formation[ray]"``.
+* Joining a cluster (``--address host:port``) first checks that something
+  answers at that address within ``connect_timeout_s`` (default
+  :data:`CONNECT_TIMEOUT_S`), then gives ``ray.init`` the same time; either
+  failing is a ``ValueError`` naming the address, never a hang. Each Ray worker process compiles the
   batched rollout once per sweep (the runner is cached per process, see
   :func:`formation.sweep.runner.get_runner`).
 """
@@ -16,6 +20,8 @@ Promises:
 from __future__ import annotations
 
 import os
+import socket
+import threading
 from typing import Callable, Iterable, Iterator
 
 import numpy as np
@@ -29,6 +35,64 @@ ChunkResult = tuple[int, int, Columns]
 
 BACKENDS = ("local", "ray")
 RAY_MISSING = 'the ray backend needs Ray: pip install "formation[ray]"'
+#: How long joining a Ray cluster may take before the sweep gives up, s.
+CONNECT_TIMEOUT_S = 15.0
+_NO_CLUSTER = "start one with `ray start --head`, or drop --address to start a local Ray"
+
+
+def ray_host_port(address: str) -> tuple[str, int] | None:
+    """``(host, port)`` of a Ray address (``host:port``, ``ray://host:port``);
+    ``None`` for ``"auto"`` / ``"local"`` (found by Ray itself).
+
+    Raises:
+        ValueError: not of that form.
+    """
+    text = address.strip()
+    if text in ("auto", "local"):
+        return None
+    text = text.split("://", 1)[-1]
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"--address {address!r}: expected host:port, ray://host:port or auto")
+    return host.strip("[]"), int(port)
+
+
+def probe(address: str, timeout_s: float) -> None:
+    """Raise ``ValueError`` unless something accepts a TCP connection at ``address``."""
+    hp = ray_host_port(address)
+    if hp is None:
+        return
+    try:
+        with socket.create_connection(hp, timeout=timeout_s):
+            pass
+    except OSError as exc:
+        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise ValueError(f"--address {address}: no Ray cluster answers there ({why}, "
+                         f"waited up to {timeout_s:g} s); {_NO_CLUSTER}") from None
+
+
+def _init_with_timeout(ray, timeout_s: float, **kwargs) -> None:
+    """``ray.init(**kwargs)``, giving up after ``timeout_s`` (it can wait far longer)."""
+    failure: list[BaseException] = []
+
+    def target():
+        try:
+            ray.init(**kwargs)
+        except BaseException as exc:  # noqa: BLE001  (handed to the caller)
+            failure.append(exc)
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    if thread.is_alive():
+        raise ValueError(f"--address {kwargs.get('address')}: Ray did not connect within {timeout_s:g} s; "
+                         f"{_NO_CLUSTER} (or raise --connect-timeout)")
+    if failure:
+        exc = failure[0]
+        if isinstance(exc, (ConnectionError, TimeoutError, RuntimeError)):
+            raise ValueError(f"--address {kwargs.get('address')}: could not join the Ray cluster: "
+                             f"{' '.join(str(exc).split())}") from None
+        raise exc
 
 
 def run_local(spec: SweepSpec, chunks: Iterable[tuple[int, int]]) -> Iterator[ChunkResult]:
@@ -51,9 +115,14 @@ class RayBackend:
             ``None`` starts a local Ray with ``num_cpus`` CPUs and no dashboard.
         num_cpus: CPUs of the local Ray (default: all of this machine's).
         cpus_per_task: Ray CPUs each chunk task reserves.
+        connect_timeout_s: how long joining ``address`` may take, s.
     """
 
-    def __init__(self, address: str | None = None, num_cpus: int | None = None, cpus_per_task: float = 1.0):
+    def __init__(self, address: str | None = None, num_cpus: int | None = None, cpus_per_task: float = 1.0,
+                 connect_timeout_s: float | None = None):
+        timeout_s = CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s
+        if address:
+            probe(address, timeout_s)  # before importing Ray: fails fast
         try:
             import ray
         except ImportError:
@@ -65,7 +134,8 @@ class RayBackend:
             env = {k: os.environ[k] for k in ("JAX_COMPILATION_CACHE_DIR",) if k in os.environ}
             runtime_env = {"env_vars": env} if env else None
             if address:
-                ray.init(address=address, log_to_driver=False, logging_level="WARNING", runtime_env=runtime_env)
+                _init_with_timeout(ray, timeout_s, address=address, log_to_driver=False, logging_level="WARNING",
+                                   runtime_env=runtime_env)
             else:
                 ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
                          log_to_driver=False, logging_level="WARNING", runtime_env=runtime_env)
@@ -111,12 +181,14 @@ class RayBackend:
             self.started = False
 
 
-def check_backend(name: str, address: str | None = None) -> None:
+def check_backend(name: str, address: str | None = None, connect_timeout_s: float | None = None) -> None:
     """Raise ``ValueError`` for a backend that cannot run (before any file is made)."""
     if name not in BACKENDS:
         raise ValueError(f"unknown backend {name!r} (expected one of: {', '.join(BACKENDS)})")
     if name == "local" and address:
         raise ValueError("--address needs --backend ray")
+    if name == "ray" and address:  # an address with nothing behind it fails here, before any file is made
+        probe(address, CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s)
     if name == "ray":
         try:
             import ray  # noqa: F401
@@ -124,13 +196,14 @@ def check_backend(name: str, address: str | None = None) -> None:
             raise ValueError(RAY_MISSING) from None
 
 
-def make_backend(name: str, address: str | None = None, num_cpus: int | None = None) -> tuple[Callable, Callable]:
+def make_backend(name: str, address: str | None = None, num_cpus: int | None = None,
+                 connect_timeout_s: float | None = None) -> tuple[Callable, Callable]:
     """``(run, close)`` for a backend name; ``run(spec, chunks)`` yields finished chunks."""
     if name == "local":
         if address:
             raise ValueError("--address needs --backend ray")
         return run_local, lambda: None
     if name == "ray":
-        backend = RayBackend(address=address, num_cpus=num_cpus)
+        backend = RayBackend(address=address, num_cpus=num_cpus, connect_timeout_s=connect_timeout_s)
         return backend.run, backend.close
     raise ValueError(f"unknown backend {name!r} (expected one of: {', '.join(BACKENDS)})")

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -22,9 +23,10 @@ from pathlib import Path
 import numpy as np
 
 import formation
+from formation.progress import Status, status_line
 from formation.sweep import store
 from formation.sweep.backends import check_backend, make_backend
-from formation.sweep.runner import prepare, record_runs
+from formation.sweep.runner import get_runner, prepare, record_runs
 from formation.sweep.spec import SweepSpec
 from formation.sweep.stats import Summary, summarize
 
@@ -40,6 +42,10 @@ class SweepResult:
         wall_s: wall time of this call, s.
         runs_computed: runs this call flew (fewer than ``N`` on resume).
         trajectories_path: the trajectories file, if any were recorded.
+        compile_s: time spent compiling before the first run flew, s (with
+            Ray: until the first chunk arrived).
+        fly_s: time spent flying the runs after the compile, s (not the
+            re-flown trajectory runs).
     """
 
     path: Path
@@ -48,12 +54,22 @@ class SweepResult:
     wall_s: float
     runs_computed: int
     trajectories_path: Path | None = None
+    compile_s: float = 0.0
+    fly_s: float = 0.0
+
+    def timing_line(self) -> str:
+        """``"1000 runs flown in 12.0 s (83.3 runs/s) after a 70.1 s compile"``."""
+        if not self.runs_computed:
+            return "no runs left to fly"
+        rate = self.runs_computed / self.fly_s if self.fly_s > 0 else float("nan")
+        return (f"{self.runs_computed} runs flown in {self.fly_s:.1f} s ({rate:.3g} runs/s) "
+                f"after a {self.compile_s:.1f} s compile")
 
 
 def manifest_for(spec: SweepSpec, trajectories: tuple[int, ...] = ()) -> dict:
     """The manifest (and file metadata) of a sweep."""
     return {
-        "format": 1,
+        "format": 2,  # 2: part checksums in "parts"
         "formation_version": formation.__version__,
         "scenario_name": spec.scenario_name,
         "scenario_text": spec.scenario_text,
@@ -84,71 +100,104 @@ def run_sweep(
     trajectories: tuple[int, ...] = (),
     progress: bool = True,
     interrupt_after: int | None = None,
+    connect_timeout_s: float | None = None,
 ) -> SweepResult:
     """Fly ``spec.n_runs`` dispersed runs and write them to ``out``.
 
     Args:
         spec: the sweep.
-        out: results file (Parquet); its parts go to ``<out>.parts/``.
+        out: results file (Parquet); its parts go to ``<out>.parts/``. Its
+            directory must exist.
         backend: ``"local"`` or ``"ray"``.
         address: Ray cluster address (``None``: start a local Ray).
         num_cpus: CPUs of a local Ray.
-        resume: continue the interrupted sweep in ``<out>.parts/``.
+        resume: continue the interrupted sweep in ``<out>.parts/`` (its parts
+            are checked against their checksums first; bad ones are re-flown).
         trajectories: run ids whose trajectories are recorded to
             ``<stem>.trajectories.parquet`` (re-flown after the sweep with the
             same keys, so they are the same runs).
-        progress: show a tqdm bar on stderr.
+        progress: status lines (compile, Ray start) and a tqdm bar on stderr.
         interrupt_after: testing hook: raise ``KeyboardInterrupt`` after this
             many chunks are saved (simulates Ctrl-C).
+        connect_timeout_s: how long to wait for the Ray cluster at ``address``.
 
     Returns:
         A :class:`SweepResult`.
 
     Raises:
-        ValueError: a bad scenario, ``--vary``, or ``--resume`` mismatch.
+        ValueError: a bad scenario, ``--vary``, ``out``, or ``--resume`` mismatch.
         KeyboardInterrupt: interrupted; the finished chunks stay in the parts.
     """
     t0 = time.perf_counter()
     prepare(spec)  # validate scenario + overrides before anything starts
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    check_backend(backend, address)
+    out = store.check_out(out)
+    check_backend(backend, address, connect_timeout_s)
     manifest = manifest_for(spec, trajectories)
     parts = store.Parts.open(out, manifest, resume=resume)
+    if resume:
+        for note in parts.verify():
+            print(note, file=sys.stderr)
     done = parts.done_ids()
     todo = np.setdiff1d(np.arange(spec.n_runs), done)
     chunks = spec.chunks(todo)
-    run, close = make_backend(backend, address=address, num_cpus=num_cpus) if chunks else (None, lambda: None)
-    bar = None
+    close = lambda: None  # noqa: E731
+    bar = waiting = None
     saved = 0
+    compile_s = 0.0
+    t_fly = time.perf_counter()
     try:
         if chunks:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=spec.n_runs, initial=int(done.size), unit="run", desc=spec.scenario_name,
-                       disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
+            if backend == "local":
+                with status_line(f"{spec.scenario_name}: compiling the batched rollout "
+                                 f"({spec.batch_size} runs per chunk)", enabled=progress) as st:
+                    get_runner(spec).compile()
+                compile_s = st.elapsed or 0.0
+                run, close = make_backend(backend)
+            else:
+                # The workers compile on their first chunk: say so until it arrives.
+                waiting = Status(f"{spec.scenario_name}: starting Ray; the workers compile, then fly",
+                                 enabled=progress).start()
+                run, close = make_backend(backend, address=address, num_cpus=num_cpus,
+                                          connect_timeout_s=connect_timeout_s)
+            t_fly = time.perf_counter()
             for start, stop, columns in run(spec, chunks):
                 parts.write(start, stop, columns)
                 saved += 1
+                if bar is None:
+                    if waiting is not None:  # Ray: the first chunk carried the compile
+                        compile_s = waiting.stop()
+                        t_fly = time.perf_counter()
+                    # The bar (and its ETA) starts after the compile.
+                    bar = tqdm(total=spec.n_runs, initial=int(spec.n_runs - todo.size), unit="run",
+                               desc=spec.scenario_name, disable=not progress, file=sys.stderr,
+                               dynamic_ncols=True, smoothing=0.1)
                 bar.update(stop - start)
                 if interrupt_after is not None and saved >= interrupt_after:
                     raise KeyboardInterrupt
             bar.close()
+        fly_s = time.perf_counter() - t_fly
         parts.assemble(spec.n_runs)
-    except KeyboardInterrupt:
+    except BaseException as exc:
         if bar is not None:
             bar.close()
         n_done = int(parts.done_ids().size) if parts.dir.exists() else 0
-        print(f"interrupted: {n_done} of {spec.n_runs} runs are saved in {parts.dir}; "
-              "run the same command with --resume to finish", file=sys.stderr)
+        if parts.dir.exists() and not n_done:
+            shutil.rmtree(parts.dir)  # nothing finished: leave nothing behind
+        elif isinstance(exc, KeyboardInterrupt):
+            print(f"interrupted: {n_done} of {spec.n_runs} runs are saved in {parts.dir}; "
+                  "run the same command with --resume to finish", file=sys.stderr)
         raise
     finally:
+        if waiting is not None:
+            waiting.stop(ok=False)
         close()
     columns, _ = store.read_results(out)  # the rows as stored
     traj_path = None
     if trajectories:
         traj_path = store.trajectories_path(out)
-        record_runs(spec, trajectories, traj_path, store.metadata(manifest))
-    runs_computed = int(todo.size)
+        with status_line(f"re-flying and storing the trajectories of {len(trajectories)} runs", enabled=progress):
+            record_runs(spec, trajectories, traj_path, store.metadata(manifest))
     return SweepResult(out, columns, summarize(columns, title_for(spec)), time.perf_counter() - t0,
-                       runs_computed, traj_path)
+                       int(todo.size), traj_path, compile_s=compile_s, fly_s=fly_s if chunks else 0.0)

@@ -86,6 +86,14 @@ class ChunkRunner:
         self.scenario = prepare(spec)
         self.batch = spec.batch_size
 
+    def compile(self) -> None:
+        """Compile the sweep's batched rollout now (ahead of time), so that the
+        wait can be shown apart from the flying; the first chunk then reuses it."""
+        from formation.rollout import compiled
+
+        keys = run_keys(self.spec.seed, np.zeros(self.batch, np.int64))
+        compiled(self.scenario, dtype=jnp.float32).lower(keys).compile()
+
     def __call__(self, start: int, stop: int, *, record: bool = False) -> dict[str, np.ndarray]:
         """Columns of runs ``start <= i < stop`` (``stop - start <= batch_size``)."""
         ids = np.arange(start, stop, dtype=np.int64)

@@ -22,8 +22,18 @@ import numpy as np
 
 from formation.rollout import keys_of
 
-#: Default largest chunk (runs per compiled batch).
+#: Largest chunk (runs per compiled batch) when ``--chunk-size`` is not given.
 DEFAULT_CHUNK_SIZE = 1024
+#: Without ``--chunk-size`` a sweep is cut into about this many chunks, so its
+#: progress bar moves (batches of 32 and 256 fly docking_v1 equally fast on the
+#: CPU: docs/sweeps.md), with chunks of at least :data:`MIN_AUTO_CHUNK` runs.
+PROGRESS_CHUNKS = 20
+MIN_AUTO_CHUNK = 32
+
+
+def auto_chunk_size(n_runs: int) -> int:
+    """The chunk size of a sweep of ``n_runs`` when none is asked for."""
+    return min(DEFAULT_CHUNK_SIZE, max(MIN_AUTO_CHUNK, math.ceil(n_runs / PROGRESS_CHUNKS)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,7 +47,8 @@ class SweepSpec:
         seed: the sweep's seed.
         vary: ``--vary`` overrides, ``"NAME=DIST"`` strings, in order.
         policy: policy name overriding the scenario's (``None``: the scenario's).
-        chunk_size: runs per chunk as asked; see :meth:`batch_size`.
+        chunk_size: runs per chunk as asked (``None``: :func:`auto_chunk_size`);
+            see :meth:`batch_size`.
         x64: whether JAX runs with 64-bit types enabled (workers match it).
         scenario_source: path the text came from, for error messages only.
     """
@@ -48,14 +59,14 @@ class SweepSpec:
     seed: int = 0
     vary: tuple[str, ...] = ()
     policy: str | None = None
-    chunk_size: int = DEFAULT_CHUNK_SIZE
+    chunk_size: int | None = None
     x64: bool = False
     scenario_source: str = "<string>"
 
     def __post_init__(self) -> None:
         if not (isinstance(self.n_runs, int) and self.n_runs >= 1):
             raise ValueError(f"--runs must be a positive integer, got {self.n_runs!r}")
-        if not (isinstance(self.chunk_size, int) and self.chunk_size >= 1):
+        if self.chunk_size is not None and not (isinstance(self.chunk_size, int) and self.chunk_size >= 1):
             raise ValueError(f"--chunk-size must be a positive integer, got {self.chunk_size!r}")
         if not (isinstance(self.seed, int) and 0 <= self.seed < 2**32):
             raise ValueError(f"--seed must be an integer in [0, 2**32), got {self.seed!r}")
@@ -69,7 +80,8 @@ class SweepSpec:
         and one padded from 784. Every chunk is padded to this size, so one
         sweep compiles one shape.
         """
-        n_chunks = math.ceil(self.n_runs / self.chunk_size)
+        chunk = auto_chunk_size(self.n_runs) if self.chunk_size is None else self.chunk_size
+        n_chunks = math.ceil(self.n_runs / chunk)
         return math.ceil(self.n_runs / n_chunks)
 
     def identity(self) -> dict:

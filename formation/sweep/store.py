@@ -8,11 +8,19 @@ Promises:
   place with :func:`os.replace`, so a crash or Ctrl-C never leaves a half file
   under a final name and loses no finished chunk.
 * ``manifest.json`` in that directory records what the sweep *is* (scenario
-  hash, run count, seed, dispersions, policy, ...). :meth:`Parts.open` with
-  ``resume=True`` refuses parts whose manifest differs, naming the fields.
-* :meth:`Parts.assemble` concatenates the parts in run order, checks that every
-  run ``0 .. N-1`` is there exactly once, writes the final file atomically with
-  the metadata below, and removes the sidecar directory.
+  hash, run count, seed, dispersions, policy, ...) and the sha256 of every
+  finished part (``"parts": {file name: sha256}``), rewritten atomically after
+  each part. :meth:`Parts.open` with ``resume=True`` refuses parts whose
+  manifest differs, naming the fields, and a manifest that is not JSON, naming
+  the file.
+* Before anything is flown, a resumed sweep checks every part against its
+  checksum (:meth:`Parts.verify`): a part that is truncated, corrupt, edited or
+  not in the manifest is deleted and its runs are flown again; leftover
+  temporary files are removed.
+* :meth:`Parts.assemble` checks the checksums once more, concatenates the
+  parts in run order, checks that every run ``0 .. N-1`` is there exactly
+  once, writes the final file atomically with the metadata below, and removes
+  the sidecar directory.
 
 Schema metadata of every file (bytes keys and values, as Parquet stores them):
 ``formation.version``, ``formation.scenario`` (the scenario's TOML text),
@@ -34,6 +42,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 MANIFEST = "manifest.json"
+#: Columns every results file has and the summary needs (``docs/sweeps.md``).
+REQUIRED_COLUMNS = ("run_id", "success", "time_to_success_s", "end_time_s")
 _PART = re.compile(r"^runs_(\d{8})_(\d{8})\.parquet$")
 
 
@@ -54,13 +64,18 @@ def trajectories_path(out: str | os.PathLike) -> Path:
     return out.with_name(out.stem + ".trajectories.parquet")
 
 
-def atomic_write_table(table: pa.Table, path: str | os.PathLike) -> None:
-    """Write a Parquet file so that ``path`` is either absent, old, or complete."""
+def _tmp_name(path: Path) -> Path:
+    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
+
+
+def atomic_write_bytes(data: bytes, path: str | os.PathLike) -> None:
+    """Write ``data`` so that ``path`` is either absent, old, or complete."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = _tmp_name(path)
     try:
-        pq.write_table(table, tmp)
-        with open(tmp, "rb") as fh:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     finally:
@@ -68,10 +83,52 @@ def atomic_write_table(table: pa.Table, path: str | os.PathLike) -> None:
             tmp.unlink()
 
 
+def table_bytes(table: pa.Table) -> bytes:
+    """A table as the bytes of a Parquet file."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    return sink.getvalue().to_pybytes()
+
+
+def atomic_write_table(table: pa.Table, path: str | os.PathLike) -> str:
+    """Write a Parquet file atomically (see :func:`atomic_write_bytes`); returns its sha256."""
+    data = table_bytes(table)
+    atomic_write_bytes(data, path)
+    return hashlib.sha256(data).hexdigest()
+
+
 def _atomic_write_text(text: str, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic_write_bytes(text.encode("utf-8"), path)
+
+
+def check_out(out: str | os.PathLike) -> Path:
+    """The results path, if a file can be written there (before anything is flown).
+
+    Raises:
+        ValueError: ``out`` is a directory.
+        FileNotFoundError: its directory does not exist (it is not created).
+    """
+    out = Path(out)
+    if out.is_dir():
+        raise ValueError(f"--out {out} is a directory; give a file name, e.g. {out / 'results.parquet'}")
+    if not out.parent.is_dir():
+        raise FileNotFoundError(f"--out {out}: the directory {out.parent} does not exist (create it first)")
+    return out
+
+
+def read_manifest(path: Path) -> dict:
+    """The manifest of a parts directory.
+
+    Raises:
+        ValueError: not a JSON object (naming the file).
+    """
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path} is not valid JSON ({exc}); delete {path.parent} to start the sweep over") from None
+    if not isinstance(data, dict) or "args" not in data:
+        raise ValueError(f"{path} is not a sweep manifest (no \"args\"); delete {path.parent} to start the sweep over")
+    return data
 
 
 def metadata(manifest: dict) -> dict[bytes, bytes]:
@@ -114,7 +171,7 @@ class Parts:
             if not mpath.exists():
                 done = f"; {parts.out} is complete" if parts.out.exists() else ""
                 raise FileNotFoundError(f"--resume: no interrupted sweep at {parts.dir} (nothing to resume{done})")
-            old = json.loads(mpath.read_text())
+            old = read_manifest(mpath)
             problems = []
             if old.get("scenario_sha256") != manifest["scenario_sha256"]:
                 problems.append(
@@ -127,15 +184,47 @@ class Parts:
                     problems.append(f"{key}: interrupted sweep had {old_args.get(key)!r}, now {new_args.get(key)!r}")
             if problems:
                 raise ValueError(f"--resume: {parts.dir} belongs to a different sweep: " + "; ".join(problems))
+            parts.manifest = {**manifest, "parts": dict(old.get("parts") or {})}
             return parts
         if parts.dir.exists() and parts.done_ranges():
             raise ValueError(
                 f"{parts.dir} holds the parts of an interrupted sweep; pass --resume to continue it, "
                 "or delete the directory to start over"
             )
-        parts.dir.mkdir(parents=True, exist_ok=True)
-        _atomic_write_text(json.dumps(manifest, indent=1, sort_keys=True), mpath)
+        parts.dir.mkdir(exist_ok=True)
+        parts.manifest = {**manifest, "parts": {}}
+        parts._save_manifest()
         return parts
+
+    def _save_manifest(self) -> None:
+        _atomic_write_text(json.dumps(self.manifest, indent=1, sort_keys=True), self.dir / MANIFEST)
+
+    def verify(self) -> list[str]:
+        """Delete every part whose bytes do not match the manifest's sha256 (and
+        leftover temporary files), so their runs are flown again.
+
+        Returns:
+            One line per deleted part, naming it and why.
+        """
+        known = self.manifest.setdefault("parts", {})
+        notes = []
+        for p in sorted(self.dir.iterdir()):
+            if p.name.startswith(".") and ".tmp-" in p.name:
+                p.unlink()
+                continue
+            if not _PART.match(p.name):
+                continue
+            expected = known.get(p.name)
+            actual = hashlib.sha256(p.read_bytes()).hexdigest()
+            if expected != actual:
+                why = "not in the manifest" if expected is None else "its sha256 differs from the manifest's (truncated, corrupt or edited)"
+                notes.append(f"{p}: {why}; its runs are flown again")
+                p.unlink()
+                known.pop(p.name, None)
+        for name in [n for n in known if not (self.dir / n).exists()]:
+            known.pop(name)
+        self._save_manifest()
+        return notes
 
     def done_ranges(self) -> list[tuple[int, int]]:
         """``[start, stop)`` ranges of the finished parts, sorted."""
@@ -159,13 +248,25 @@ class Parts:
         if not np.array_equal(ids, np.arange(start, stop)):
             raise ValueError(f"part [{start}, {stop}) holds run ids {ids[:3]}...")
         path = self.dir / f"runs_{start:08d}_{stop:08d}.parquet"
-        atomic_write_table(columns_to_table(columns, metadata(self.manifest)), path)
+        digest = atomic_write_table(columns_to_table(columns, metadata(self.manifest)), path)
+        # A part written but not yet in the manifest (a crash in between) is
+        # not trusted on resume: it is flown again.
+        self.manifest.setdefault("parts", {})[path.name] = digest
+        self._save_manifest()
         return path
 
     def assemble(self, n_runs: int) -> pa.Table:
         """Join the parts into the final file (atomically) and remove the parts."""
         ranges = self.done_ranges()
-        tables = [pq.read_table(self.dir / f"runs_{a:08d}_{b:08d}.parquet") for a, b in ranges]
+        known = self.manifest.get("parts", {})
+        tables = []
+        for a, b in ranges:
+            path = self.dir / f"runs_{a:08d}_{b:08d}.parquet"
+            data = path.read_bytes()
+            if hashlib.sha256(data).hexdigest() != known.get(path.name):
+                raise ValueError(f"{path} changed while the sweep ran (sha256 differs from {self.dir / MANIFEST}); "
+                                 "run the same command with --resume to fly its runs again")
+            tables.append(pq.read_table(pa.BufferReader(data)))
         table = pa.concat_tables([t.replace_schema_metadata(None) for t in tables], promote_options="default")
         table = table.sort_by("run_id")
         ids = table.column("run_id").to_numpy()
@@ -191,19 +292,25 @@ def read_results(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[s
 
     Raises:
         FileNotFoundError: no such file.
-        ValueError: the file is not a sweep's results.
+        ValueError: the file is not Parquet, or lacks a column of
+            :data:`REQUIRED_COLUMNS` (naming the file and the columns).
     """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no results file {path}")
+    if path.is_dir():
+        raise ValueError(f"{path} is a directory, not a results file (.parquet)")
     try:
         table = pq.read_table(path)
     except pa.ArrowInvalid as exc:
         raise ValueError(f"{path} is not a Parquet file: {exc}") from None
+    except OSError as exc:
+        raise ValueError(f"{path} cannot be read as Parquet: {exc}") from None
     raw = table.schema.metadata or {}
     meta = {k.decode()[len("formation."):]: v.decode() for k, v in raw.items() if k.startswith(b"formation.")}
-    if "run_id" not in table.column_names or "success" not in table.column_names:
-        raise ValueError(f"{path} is not a formation sweep result (no run_id/success columns)")
+    missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
+    if missing:
+        raise ValueError(f"{path} is not a formation sweep result: no column {', '.join(missing)}")
     return table_columns(table), meta
 
 

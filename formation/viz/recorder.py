@@ -9,6 +9,8 @@ styles, the table and its transform are logged once, static.
 from __future__ import annotations
 
 import os
+import sys
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -198,6 +200,33 @@ def viewer_executable() -> str | None:
     return str(bundled) if bundled.exists() else None
 
 
+class ViewerWarning(UserWarning):
+    """A viewer could not be spawned; the recording still goes to its file."""
+
+
+def display_available() -> bool:
+    """Whether a native viewer can open a window here (on Linux: an X11 or
+    Wayland display is set; elsewhere assumed)."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return any(os.environ.get(k) for k in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"))
+
+
+def _spawn_or_warn(spawn: bool, path) -> bool:
+    """``spawn`` unless there is no display: then warn (naming the file) and go on without it.
+
+    Raises:
+        ValueError: no display and no file to write instead.
+    """
+    if not spawn or display_available():
+        return spawn
+    if path is None:
+        raise ValueError("--spawn: no display to open a viewer on (DISPLAY is not set); record to a file instead")
+    warnings.warn(ViewerWarning(f"--spawn: no display (DISPLAY is not set), so no viewer; the recording is "
+                                f"written to {path}: open it with `rerun {path}` where there is a display"))
+    return False
+
+
 def open_recording(
     *,
     path: str | os.PathLike | None = None,
@@ -213,13 +242,15 @@ def open_recording(
     """
     if path is None and not spawn:
         raise ValueError("record: give a path for the .rrd, or spawn=True for a live viewer")
+    spawn = _spawn_or_warn(spawn, path)
     recording = rr.RecordingStream(application_id, recording_id=recording_id)
     sinks = []
     if spawn:
         rr.spawn(connect=False, recording=recording, executable_path=viewer_executable())
         sinks.append(rr.GrpcSink())
     if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        if not Path(path).parent.is_dir():
+            raise FileNotFoundError(f"{path}: the directory {Path(path).parent} does not exist")
         sinks.append(rr.FileSink(str(path)))
     recording.set_sinks(*sinks, default_blueprint=blueprint)
     return recording
@@ -259,13 +290,26 @@ def record(
         raise ValueError("record: no runs given")
     metas = {root: (meta[root] if isinstance(meta, Mapping) else meta) for root in runs}
     layout = make_blueprint([(root, metas[root], series_keys(tr)) for root, tr in runs.items()]) if blueprint else None
+    spawn = _spawn_or_warn(spawn, path)
+    # Written under a temporary name and moved into place once complete, so a
+    # crash or Ctrl-C never leaves a half recording under the final name.
+    tmp = None if path is None else Path(path).with_name(f".{Path(path).name}.tmp-{os.getpid()}")
     recording = open_recording(
-        path=path, spawn=spawn, recording_id=recording_id, application_id=application_id, blueprint=layout
+        path=tmp, spawn=spawn, recording_id=recording_id, application_id=application_id, blueprint=layout
     )
     try:
         for root, tr in runs.items():
             log_trajectory(recording, tr, metas[root], root=root, trail_s=trail_s, thrusters=thrusters)
-    finally:
-        recording.flush()
+        try:
+            recording.flush()
+        except RuntimeError as exc:  # the spawned viewer went away (or never came up)
+            if not spawn:
+                raise
+            warnings.warn(ViewerWarning(f"--spawn: the viewer did not connect ({exc}); the file is kept"))
         recording.disconnect()
+        if tmp is not None:
+            os.replace(tmp, path)
+    finally:
+        if tmp is not None and tmp.exists():
+            tmp.unlink()
     return Path(path) if path is not None else None

@@ -32,6 +32,13 @@ from formation.viz.task_geometry import task_geometry
 from formation.viz.types import VizTrajectory
 
 
+def run_recording_id(scenario_name: str, seed: int, run_ids) -> str:
+    """The recording id of runs of a scenario: the same runs give the same id
+    (the viewer merges recordings of one id), e.g. ``docking_v1-seed0-run5``."""
+    ids = [int(run_ids)] if np.ndim(run_ids) == 0 else [int(i) for i in run_ids]
+    return f"{scenario_name}-seed{int(seed)}-run{','.join(str(i) for i in ids)}"
+
+
 def run_root(run_id: int) -> str:
     """Entity root of run ``run_id`` in a multi-run recording."""
     return f"run_{int(run_id):04d}"
@@ -123,7 +130,8 @@ def record_sweep_runs(
     ids = np.asarray(sorted(set(int(i) for i in run_ids)), np.int64)
     out = runner.run_ids(ids, record=True)
     return record_rollout(out, runner.scenario, path=path, spawn=spawn, run_ids=ids,
-                          recording_id=recording_id or f"{spec.scenario_name}-seed{spec.seed}", trail_s=trail_s)
+                          recording_id=recording_id or run_recording_id(spec.scenario_name, spec.seed, ids),
+                          trail_s=trail_s)
 
 
 def trajectory_from_table(columns: dict[str, np.ndarray], run_id: int, scenario) -> VizTrajectory:
