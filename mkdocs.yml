@@ -13,6 +13,11 @@ markdown_extensions:
   - toc:
       permalink: true
   - pymdownx.superfences
+  # `--8<-- "scenarios/docking_v1.toml"` includes a repository file (docs/scenarios.md);
+  # a missing file fails the build.
+  - pymdownx.snippets:
+      base_path: ["."]
+      check_paths: true
 plugins:
   - search
   - mkdocstrings:

@@ -21,9 +21,9 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     from formation.sweep.core import title_for
     from formation.sweep.stats import format_summary, summarize
-    from formation.sweep.store import read_results
+    from formation.sweep.store import SUMMARY_COLUMNS, read_results
 
-    columns, meta = read_results(args.results)
+    columns, meta = read_results(args.results, required=SUMMARY_COLUMNS)
     print(format_summary(summarize(columns, title_for(meta))))
     if meta.get("scenario_sha256"):
         print(f"\nscenario sha256 {meta['scenario_sha256']}, formation {meta.get('version', '?')}")

@@ -55,8 +55,11 @@ def bin_chi2(x: np.ndarray, ok: np.ndarray, bins: int = 10) -> float:
 
 
 def _label(name: str, agents: list[str]) -> str:
-    """``param.agents[0].mass_kg`` -> ``chaser.mass_kg`` (agent names from the air columns)."""
+    """``param.agents.chaser.mass_kg`` -> ``chaser.mass_kg`` (files before the
+    agent-name rule said ``param.agents[0].mass_kg``: mapped by the air columns)."""
     name = name[len("param."):]
+    if name.startswith("agents.") and name.split(".")[1] in agents:
+        return name[len("agents."):]
     m = re.match(r"^agents\[(\d+)\]\.(.*)$", name)
     if m and int(m.group(1)) < len(agents):
         return f"{agents[int(m.group(1))]}.{m.group(2)}"
@@ -82,7 +85,7 @@ def write_figures(columns: dict[str, np.ndarray], out_dir: str | os.PathLike, ti
     import matplotlib.pyplot as plt
 
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(exist_ok=True)  # its parent must exist (no silent tree)
     ok = np.asarray(columns["success"], dtype=bool)
     written = []
     agents = [k[len("air_used_kg."):] for k in columns if k.startswith("air_used_kg.")]
@@ -124,11 +127,11 @@ def write_figures(columns: dict[str, np.ndarray], out_dir: str | os.PathLike, ti
     air = [k for k in columns if k.startswith("air_used_kg.")]
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for k in air:
-        v = 1e3 * np.asarray(columns[k], dtype=np.float64)
+        v = np.asarray(columns[k], dtype=np.float64)
         ax.hist(v[np.isfinite(v)], bins=40, alpha=0.6, label=k[len("air_used_kg."):])
     if air:
         ax.legend()
-    ax.set_xlabel("air used [g]")
+    ax.set_xlabel("air used [kg]")
     ax.set_ylabel("runs")
     ax.set_title(f"{title}: air used per agent")
     ax.grid(alpha=0.3)
@@ -140,6 +143,13 @@ def write_figures(columns: dict[str, np.ndarray], out_dir: str | os.PathLike, ti
 def _save(fig, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    # Drawn under a temporary name and moved into place: never a half PNG.
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if tmp.exists():
+            tmp.unlink()
     return path

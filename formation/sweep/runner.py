@@ -118,6 +118,20 @@ def get_runner(spec: SweepSpec) -> ChunkRunner:
     return _RUNNERS[key]
 
 
+def param_column(scenario, path: str) -> str:
+    """The results column of a dispersed value: agents and phases by name, the
+    rest as written in the TOML file, so it is also a valid ``--vary`` NAME.
+
+    ``agents[0].position_m[1]`` -> ``param.agents.chaser.position_m[1]``.
+    """
+    names = {"agents": scenario.agent_names, "phases": tuple(p.name for p in scenario.phases)}
+
+    def by_name(m):
+        return f"{m.group(1)}.{names[m.group(1)][int(m.group(2))]}."
+
+    return "param." + _BRACKET_SELECT.sub(by_name, path)
+
+
 def to_columns(scenario, seed: int, ids: np.ndarray, out: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Flatten :func:`formation.rollout.run_batch` outputs to 1-D result columns.
 
@@ -140,7 +154,7 @@ def to_columns(scenario, seed: int, ids: np.ndarray, out: dict[str, np.ndarray])
     }
     for k, v in out.items():
         if k.startswith("dispersion/"):
-            cols["param." + k[len("dispersion/"):]] = np.asarray(v, np.float64)
+            cols[param_column(scenario, k[len("dispersion/"):])] = np.asarray(v, np.float64)
     cols["success"] = np.asarray(out["success"], bool)
     end = np.asarray(out["end_time_s"], np.float64)
     cols["time_to_success_s"] = np.where(cols["success"], end, np.nan)

@@ -128,7 +128,8 @@ def summarize(columns: dict[str, np.ndarray], title: str = "") -> Summary:
             metrics.append(_quantiles(f"time to {k[len('phase.'):-len('.time_s')]}", "s", columns[k]))
     for k, v in columns.items():
         if k.startswith("air_used_kg."):
-            metrics.append(_quantiles(f"air used {k[len('air_used_kg.'):]}", "g", v, scale=1e3))
+            # One unit rule: the column's unit (its name's suffix) is the table's.
+            metrics.append(_quantiles(f"air used {k[len('air_used_kg.'):]}", "kg", v))
     coll = np.asarray(columns.get("collisions", np.zeros(n)), dtype=np.int64)
     grnd = np.asarray(columns.get("groundings", np.zeros(n)), dtype=np.int64)
     reasons: dict[str, int] = {}

@@ -42,8 +42,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 MANIFEST = "manifest.json"
-#: Columns every results file has and the summary needs (``docs/sweeps.md``).
-REQUIRED_COLUMNS = ("run_id", "success", "time_to_success_s", "end_time_s")
+#: Columns that make a Parquet file a sweep's results.
+REQUIRED_COLUMNS = ("run_id", "success")
+#: Columns the summary table needs besides (``formation report``; docs/sweeps.md).
+SUMMARY_COLUMNS = (*REQUIRED_COLUMNS, "time_to_success_s")
 _PART = re.compile(r"^runs_(\d{8})_(\d{8})\.parquet$")
 
 
@@ -279,11 +281,13 @@ class Parts:
         return table
 
 
-def read_results(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+def read_results(path: str | os.PathLike, required: tuple[str, ...] = REQUIRED_COLUMNS
+                 ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """Read a results file.
 
     Args:
         path: a file written by ``formation sweep``.
+        required: columns it must have (e.g. :data:`SUMMARY_COLUMNS`).
 
     Returns:
         ``(columns, meta)``: column name -> numpy array, and the schema metadata
@@ -293,7 +297,7 @@ def read_results(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[s
     Raises:
         FileNotFoundError: no such file.
         ValueError: the file is not Parquet, or lacks a column of
-            :data:`REQUIRED_COLUMNS` (naming the file and the columns).
+            ``required`` (naming the file and the columns).
     """
     path = Path(path)
     if not path.exists():
@@ -308,7 +312,7 @@ def read_results(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[s
         raise ValueError(f"{path} cannot be read as Parquet: {exc}") from None
     raw = table.schema.metadata or {}
     meta = {k.decode()[len("formation."):]: v.decode() for k, v in raw.items() if k.startswith(b"formation.")}
-    missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
+    missing = [c for c in required if c not in table.column_names]
     if missing:
         raise ValueError(f"{path} is not a formation sweep result: no column {', '.join(missing)}")
     return table_columns(table), meta

@@ -24,6 +24,11 @@ from formation.viz.task_geometry import task_geometry
 from formation.viz.types import Event, PhaseGeometry, VizMeta, VizTrajectory
 
 
+#: Slack when comparing a step's end time with the run's end time, s (float32
+#: times of a 0.5 s step; far below a step).
+END_TOL_S = 1e-4
+
+
 def _np(x):
     return None if x is None else np.asarray(x)
 
@@ -216,8 +221,10 @@ def _air_used_kg(pressure_bar: np.ndarray) -> np.ndarray:
 def trajectory_from_rollout(outputs: dict, scenario, run: int | None = None) -> VizTrajectory:
     """One run of ``formation.rollout.run_batch(..., record=True)`` as a trajectory.
 
-    The ``T`` recorded steps become ``T + 1`` time points (``traj/initial_state``
-    at ``t = 0``). Valves are drawn from ``traj/valve_open_fraction`` (the
+    The recorded steps up to the run's end (``end_time_s``; a recorded rollout
+    flies on to the scenario's duration) become ``K + 1`` time points
+    (``traj/initial_state`` at ``t = 0``), so the recording ends with the run
+    and its air used is the results file's. Valves are drawn from ``traj/valve_open_fraction`` (the
     rollout keeps no per-substep pattern); sensing links from the scenario's
     range and field of view (geometry, no dropout: the rollout records no
     detections); air used from the tank pressure; task geometry, metrics and
@@ -234,6 +241,12 @@ def trajectory_from_rollout(outputs: dict, scenario, run: int | None = None) -> 
     if "traj/state" not in outputs:
         raise ValueError("rollout outputs hold no trajectory: run them with record=True")
     o = {k: (np.asarray(v)[run] if run is not None else np.asarray(v)) for k, v in outputs.items()}
+    # A recorded rollout flies the whole duration (controllers silent once the
+    # run has ended); the recording ends with the run, so that what it shows
+    # (air used, edge hits) is what the results file says.
+    end_time = float(o["end_time_s"])
+    n_keep = max(1, int(np.searchsorted(o["traj/time_s"].astype(np.float64), end_time + END_TOL_S, side="right")))
+    o = {k: (v[:n_keep] if k.startswith("traj/") and k != "traj/initial_state" else v) for k, v in o.items()}
     names = scenario.agent_names
     n_phases = len(scenario.phases)
     step_end = o["traj/time_s"].astype(np.float64)
@@ -262,12 +275,7 @@ def trajectory_from_rollout(outputs: dict, scenario, run: int | None = None) -> 
             events.append(Event(end, "phase", f"{spec.name} succeeded after {float(o['phase_time_s'][p]):.1f} s"))
         elif math.isfinite(end) and status == FAILED:
             events.append(Event(end, "phase", f"{spec.name} failed: {failure_name(o['phase_failure'][p])}", "ERROR"))
-    end_time = float(o["end_time_s"])
-    # The world keeps flying (controllers silent) after the run has ended.
-    events = [
-        Event(e.time_s, e.kind, e.text + " (after the run ended)", e.level) if e.time_s > end_time + 1e-9 else e
-        for e in events
-    ]
+    events = [e for e in events if e.time_s <= end_time + END_TOL_S]
     if bool(o["success"]):
         events.append(Event(end_time, "success", "every phase succeeded"))
     else:

@@ -140,7 +140,7 @@ def trajectory_from_table(columns: dict[str, np.ndarray], run_id: int, scenario)
     The long table has one row per (run, step, agent). It holds states,
     pressure, valve duty, phase and the grounded / lost / edge flags, but no
     contacts or task metrics: collisions and metric plots are missing from
-    such a recording (re-fly the run for those).
+    such a recording (re-fly the run for those). It ends with the run.
     """
     rows = np.flatnonzero(np.asarray(columns["run_id"]) == run_id)
     if rows.size == 0:
@@ -151,6 +151,11 @@ def trajectory_from_table(columns: dict[str, np.ndarray], run_id: int, scenario)
     agent = np.asarray(columns["agent"])[rows]
     order = np.lexsort((np.asarray([names.index(x) for x in agent]), step))
     rows = rows[order]
+    # The stored table runs to the scenario's duration; the recording ends
+    # with the run (the first step marked done), as a re-flown one does.
+    done = np.asarray(columns["done"], bool)[rows].reshape(-1, a)[:, 0]
+    if done.any():
+        rows = rows[: (int(np.argmax(done)) + 1) * a]
     T = rows.size // a
 
     def col(name, dtype=np.float64):

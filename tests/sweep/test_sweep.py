@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
@@ -37,9 +38,9 @@ def test_reference_rows(reference):
     assert np.array_equal(cols["run_id"], np.arange(N_RUNS))
     assert set(cols["seed"]) == {7}
     # The dispersed values are stored per run and lie in their supports.
-    p = cols["param.agents[0].pressure_bar"]
+    p = cols["param.agents.s1.pressure_bar"]
     assert p.min() >= 5.5 and p.max() <= 30 and np.unique(p).size == N_RUNS
-    m = cols["param.agents[0].mass_kg"]
+    m = cols["param.agents.s1.mass_kg"]
     assert np.all(np.abs(m - 4.436) <= 3 * 0.05 + 1e-6)
     # Mixed outcomes: low tanks ground, full enough ones reach the goal.
     ok = cols["success"]
@@ -83,9 +84,10 @@ def test_summary_rate_is_the_rows_mean(reference):
 def test_interrupt_then_resume(reference, tmp_path):
     out = tmp_path / "r.parquet"
     with pytest.raises(KeyboardInterrupt):
-        run_sweep(spec(chunk_size=8), out, progress=False, interrupt_after=1)
+        run_sweep(spec(chunk_size=8), out, progress=False, interrupt_after=2)
     parts = parts_dir(out)
-    assert not out.exists() and sorted(p.name for p in parts.glob("runs_*")) == ["runs_00000000_00000008.parquet"]
+    names = sorted(p.name for p in parts.glob("runs_*"))
+    assert not out.exists() and names == ["runs_00000000_00000008.parquet", "runs_00000008_00000016.parquet"]
     # Without --resume the parts are not silently overwritten.
     with pytest.raises(ValueError, match="--resume"):
         run_sweep(spec(chunk_size=8), out, progress=False)
@@ -98,9 +100,17 @@ def test_interrupt_then_resume(reference, tmp_path):
     changed = dataclasses.replace(changed, scenario_text=changed.scenario_text + "\n# edited\n")
     with pytest.raises(ValueError, match="scenario sha256"):
         run_sweep(changed, out, progress=False, resume=True)
+    # A truncated part and a valid part with an edited value are both caught
+    # by their checksums before anything flies, and flown again.
+    first, second = (parts / n for n in names)
+    first.write_bytes(first.read_bytes()[:100])
+    table = pq.read_table(second)
+    edited = table.set_column(table.column_names.index("success"), "success",
+                              pa.array(~table.column("success").to_numpy(zero_copy_only=False)))
+    pq.write_table(edited.replace_schema_metadata(table.schema.metadata), second)
     # Resume (with another chunk size: rows do not depend on it).
     res = run_sweep(spec(chunk_size=N_RUNS), out, progress=False, resume=True)
-    assert res.runs_computed == N_RUNS - 8
+    assert res.runs_computed == N_RUNS
     assert_same_rows(reference.columns, res.columns)
     assert format_summary(res.summary) == format_summary(reference.summary)
     assert not parts.exists()
@@ -179,7 +189,7 @@ def test_trajectories_file(reference, tmp_path):
         first = rows & (traj["step"] == 0)
         # The recorded run is the sweep's run: same initial pressure and position.
         assert traj["pressure_bar"][first][0] == pytest.approx(res.columns["initial_pressure_bar.s1"][i], rel=1e-6)
-        assert traj["x_m"][first][0] == pytest.approx(res.columns["param.agents[0].position_m[0]"][i], rel=1e-6)
+        assert traj["x_m"][first][0] == pytest.approx(res.columns["param.agents.s1.position_m[0]"][i], rel=1e-6)
         assert rows.sum() == 60 + 1  # 30 s at 0.5 s, plus the initial state
 
 
