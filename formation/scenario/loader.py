@@ -25,8 +25,11 @@ from formation.scenario.phases import parse_phases
 from formation.scenario.schema import Scenario
 from formation.scenario.sections import TANK_RATING_BAR, parse_agents, parse_disturbance, parse_sensing, parse_table
 
-#: Where the bundled scenarios live (the repository's ``scenarios/``).
-SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
+#: Where the bundled scenarios live: ``formation/scenarios/`` inside an
+#: installed wheel (copied there from ``scenarios/`` by ``setup.py``), else the
+#: repository's ``scenarios/`` (an editable install or a checkout).
+_PACKAGED = Path(__file__).resolve().parents[1] / "scenarios"
+SCENARIO_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parents[2] / "scenarios"
 FORMAT_VERSION = 1
 
 _NAME = re.compile(r"^[a-z][a-z0-9_]*_v[0-9]+$")
