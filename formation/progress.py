@@ -62,12 +62,14 @@ class Status:
 
     def _spin(self) -> None:
         k = 0
-        while not self._stop.wait(REDRAW_S if k else 0.0):
+        while True:  # draw first, so even a short wait shows its line once
             with self._lock:
                 line = f"\r{_FRAMES[k % len(_FRAMES)]} {self.label} ... {time.perf_counter() - self.t0:.0f} s"
                 self.file.write(line + "\x1b[K")
                 self.file.flush()
             k += 1
+            if self._stop.wait(REDRAW_S):
+                return
 
     def stop(self, ok: bool = True) -> float:
         """End the line (once; later calls do nothing); returns the seconds it was shown."""

@@ -193,3 +193,10 @@ def test_tested_versions_are_the_bounds_in_pyproject():
         hi = re.search(r"<([\d.]+)", rng).group(1)
         as_tuple = lambda v: tuple(int(x) for x in re.findall(r"\d+", v)[:3])  # noqa: E731
         assert as_tuple(lo) <= as_tuple(installed) < as_tuple(hi), f"installed {name} {installed} is outside {rng}"
+
+
+def test_wide_code_blocks_wrap_on_the_site():
+    config = (REPO / "mkdocs.yml").read_text(encoding="utf-8")
+    assert "stylesheets/extra.css" in config
+    css = (REPO / "docs" / "stylesheets" / "extra.css").read_text(encoding="utf-8")
+    assert re.search(r"pre > code \{[^}]*white-space: pre-wrap", css)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from formation.progress import status_line
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
@@ -22,7 +24,8 @@ def run(args: argparse.Namespace) -> int:
     jax.config.update("jax_enable_x64", True)
     from formation.openloop import DURATION_S, run_study
 
-    o = run_study()
+    with status_line("compiling and flying the open-loop study"):
+        o = run_study()
     print(f"two-step ramp on f_x, f_y, tau over {DURATION_S:.0f} s (docs/openloop.md)")
     print(f"final pose ideal     x={o['ideal'][-1, 0]:7.3f} m  y={o['ideal'][-1, 1]:7.3f} m  theta={o['ideal'][-1, 2]:7.3f} rad")
     print(f"final pose thrusters x={o['actuated'][-1, 0]:7.3f} m  y={o['actuated'][-1, 1]:7.3f} m  theta={o['actuated'][-1, 2]:7.3f} rad")

@@ -63,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("visualization not installed (formation.viz is missing): drop --rerun/--spawn")
     scenario = load(args.scenario)
     key = run_keys(args.seed, args.run, 1)[0]
-    out = run_one(scenario, key, record=record, dtype=jnp.float64 if args.float64 else jnp.float32)
+    with status_line(f"{scenario.name}: compiling and flying run {args.run} of seed {args.seed}"):
+        out = run_one(scenario, key, record=record, dtype=jnp.float64 if args.float64 else jnp.float32)
 
     print(f"{scenario.name}: {scenario.description}")
     print(f"seed {args.seed}, run {args.run}: {'SUCCESS' if out['success'] else 'FAILURE'} at t = {float(out['end_time_s']):.1f} s")
@@ -103,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         path = args.rerun
         if args.spawn and path is None and not display_available():
             path = Path(f"{scenario.name}.seed{args.seed}.run{args.run}.rrd")  # keep what --spawn would show
-        with status_line(f"recording run {args.run}"):
+        with status_line(f"writing the recording of run {args.run}"):
             path = record_rollout(out, scenario, path=path, spawn=args.spawn,
                                   recording_id=run_recording_id(scenario.name, args.seed, args.run))
         if path is not None:

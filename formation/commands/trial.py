@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from formation.commands import args as args_
+from formation.progress import status_line
 
 
 def add_parser(sub) -> None:
@@ -33,7 +34,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0.0 < args.pressure_bar <= 300.0:
         raise ValueError(f"--pressure-bar = {args.pressure_bar}: must be in (0, 300] (the tank's rating)")
-    out = fly_trial(default_params(jnp.float64 if args.float64 else jnp.float32), args.pressure_bar, max_time_s=900.0)
+    with status_line("compiling and flying the trial"):
+        out = fly_trial(default_params(jnp.float64 if args.float64 else jnp.float32), args.pressure_bar, max_time_s=900.0)
     t = out["flight_time_s"]
     flown = out["time_s"] <= t
     print(f"initial tank pressure   {args.pressure_bar:8.1f} bar")

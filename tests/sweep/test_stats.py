@@ -52,4 +52,4 @@ def test_summary_counts_and_table():
     assert s.collisions == 3 and s.runs_with_collision == 2 and s.runs_with_grounding == 1
     assert s.metrics[0].count == 3 and s.metrics[0].quantiles[1] == 2.0
     text = format_summary(s)
-    assert "75.00" in text and "a: grounded 1" in text and "air used s1 [g]" in text
+    assert "75.00" in text and "a: grounded 1" in text and "air used s1 [kg]" in text
