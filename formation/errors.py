@@ -19,6 +19,12 @@ import math
 from typing import Any, Iterable, NoReturn
 
 
+#: Largest and smallest normal float32 (``numpy.finfo(numpy.float32)``): a
+#: scenario number outside them would become inf or 0 in a float32 run.
+FLOAT32_MAX = 3.4028234663852886e38
+FLOAT32_TINY = 1.1754943508222875e-38
+
+
 class ScenarioError(ValueError):
     """A scenario file (or string) is malformed or out of range.
 
@@ -108,7 +114,13 @@ def number(where: Where, value: Any, *, lo: float | None = None, hi: float | Non
 
 def check_range(where: Where, shown: Any, v: float, *, lo=None, hi=None, lo_open=False, hi_open=False,
                 what: str = "") -> None:
-    """Raise unless ``lo <= v <= hi`` (strict where ``*_open``)."""
+    """Raise unless ``lo <= v <= hi`` (strict where ``*_open``) and float32, the
+    simulation's default precision, holds ``v`` (no overflow to inf, no
+    underflow to 0)."""
+    if abs(v) > FLOAT32_MAX:
+        where.fail(shown, f"{what}is too large for float32, the simulation's precision (|x| <= {FLOAT32_MAX:.3g})")
+    if v != 0 and abs(v) < FLOAT32_TINY:
+        where.fail(shown, f"{what}is too small for float32, the simulation's precision (|x| >= {FLOAT32_TINY:.3g} or 0)")
     if lo is not None and (v < lo or (lo_open and v == lo)):
         where.fail(shown, f"{what}must be {'>' if lo_open else '>='} {_num(lo)}")
     if hi is not None and (v > hi or (hi_open and v == hi)):

@@ -15,6 +15,7 @@ This module reads files and the top-level fields; the sections are parsed by
 from __future__ import annotations
 
 import re
+import sys
 import tomllib
 from pathlib import Path
 
@@ -62,11 +63,35 @@ def resolve(name_or_path: str | Path) -> Path:
 def load(name_or_path: str | Path) -> Scenario:
     """Load and validate a scenario from a path or a bundled name."""
     path = resolve(name_or_path)
+    shown = shown_path(path)
+    return loads(read_text(path, shown), source=shown, default_name=path.stem)
+
+
+def shown_path(path: Path) -> str:
+    """How error messages name a scenario file (relative to the working directory if inside it)."""
     try:
-        shown = str(path.resolve().relative_to(Path.cwd()))
+        return str(path.resolve().relative_to(Path.cwd()))
     except ValueError:
-        shown = str(path)
-    return loads(path.read_text(encoding="utf-8"), source=shown, default_name=path.stem)
+        return str(path)
+
+
+def read_text(path: Path, shown: str | None = None) -> str:
+    """The text of a scenario file, which TOML requires to be UTF-8 (a UTF-8
+    byte-order mark is dropped).
+
+    Raises:
+        ScenarioError: UTF-16 or other non-UTF-8 bytes, naming the file and the line.
+    """
+    shown = shown or str(path)
+    data = path.read_bytes()
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ScenarioError(shown, "", None, "is UTF-16 text; a TOML file must be UTF-8 (save it as UTF-8)")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise ScenarioError(shown, "", None, f"is not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line}); "
+                            "a TOML file must be UTF-8") from None
 
 
 def loads(text: str, *, source: str = "<string>", default_name: str | None = None) -> Scenario:
@@ -80,11 +105,35 @@ def loads(text: str, *, source: str = "<string>", default_name: str | None = Non
     Raises:
         ScenarioError: on the first invalid field.
     """
+    return from_dict(parse_toml(text, source), source=source, default_name=default_name)
+
+
+def parse_toml(text: str, source: str = "<string>") -> dict:
+    """The TOML tree of a scenario's text.
+
+    Raises:
+        ScenarioError: not TOML, or a number Python cannot read, naming the line.
+    """
     try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(source, "", None, f"not valid TOML: {exc}") from None
-    return from_dict(raw, source=source, default_name=default_name)
+    except ValueError as exc:  # tomllib converts numbers itself: e.g. past Python's digit limit
+        raise ScenarioError(source, "", None, _unreadable_number(text, exc)) from None
+
+
+_LONG_INTEGER = re.compile(r"^[ \t]*([A-Za-z0-9_.\-\"']+)[ \t]*=[ \t]*[+-]?(\d[\d_]*)", re.M)
+
+
+def _unreadable_number(text: str, exc: ValueError) -> str:
+    """Name the line and key of a number Python cannot convert (a 5000-digit integer)."""
+    limit = sys.get_int_max_str_digits()
+    for m in _LONG_INTEGER.finditer(text):
+        digits = len(m.group(2).replace("_", ""))
+        if limit and digits > limit:
+            line = text[: m.start()].count("\n") + 1
+            return f"line {line}: {m.group(1)} = <an integer of {digits} digits>: too long to read (at most {limit} digits)"
+    return f"a value cannot be read: {exc}"
 
 
 def from_dict(raw: dict, *, source: str = "<dict>", default_name: str | None = None) -> Scenario:

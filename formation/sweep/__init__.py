@@ -20,6 +20,7 @@ from formation.sweep.stats import Summary, format_summary, summarize, wilson_int
 from formation.sweep.store import read_results
 from formation.sweep.vary import parse_override
 from formation.scenario import resolve
+from formation.scenario.loader import read_text, shown_path
 
 
 def make_spec(scenario: str | Path, *, runs: int, seed: int = 0, vary: tuple[str, ...] = (),
@@ -36,12 +37,9 @@ def make_spec(scenario: str | Path, *, runs: int, seed: int = 0, vary: tuple[str
     import jax
 
     path = resolve(scenario)
-    try:
-        shown = str(path.resolve().relative_to(Path.cwd()))
-    except ValueError:
-        shown = str(path)
+    shown = shown_path(path)
     return SweepSpec(
-        scenario_text=path.read_text(encoding="utf-8"),
+        scenario_text=read_text(path, shown),
         scenario_name=path.stem,
         n_runs=runs,
         seed=seed,

@@ -18,7 +18,6 @@ Promises:
 from __future__ import annotations
 
 import re
-import tomllib
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +25,7 @@ import numpy as np
 
 from formation.rollout import failure_name, run_batch
 from formation.scenario import ScenarioError, from_dict
+from formation.scenario.loader import parse_toml
 from formation.sweep.spec import SweepSpec, run_keys
 from formation.sweep.store import atomic_write_table, columns_to_table
 from formation.sweep.vary import apply_overrides, blame, parse_override
@@ -51,10 +51,7 @@ def prepare(spec: SweepSpec):
     if key in _SCENARIOS:
         return _SCENARIOS[key]
     overrides = tuple(parse_override(_normalise(v)) for v in spec.vary)
-    try:
-        doc = tomllib.loads(spec.scenario_text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{spec.scenario_source}: not valid TOML: {exc}") from None
+    doc = parse_toml(spec.scenario_text, spec.scenario_source)
     doc, touched = apply_overrides(doc, overrides)
     if spec.policy is not None:
         for agent in doc.get("agents", []) if isinstance(doc.get("agents"), list) else []:

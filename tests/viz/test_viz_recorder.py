@@ -162,3 +162,26 @@ def test_input_errors(tmp_path, ring):
         record(VizTrajectory(time_s=tr.time_s, states=tr.states[:, :2]), meta, path=tmp_path / "x.rrd")
     with pytest.raises(ValueError, match="increasing"):
         VizTrajectory(time_s=tr.time_s[::-1], states=tr.states)
+
+
+def test_spawn_without_a_display_warns_and_keeps_the_file(tmp_path, ring, monkeypatch):
+    from formation.viz.recorder import ViewerWarning, display_available
+
+    for name in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr("sys.platform", "linux")
+    assert not display_available()
+    meta, tr = ring
+    with pytest.warns(ViewerWarning, match="no display"):
+        path = record(tr, meta, path=tmp_path / "spawned.rrd", spawn=True, recording_id="ring")
+    assert read_recording(path).recording_id == "ring"
+    assert [p.name for p in tmp_path.iterdir()] == ["spawned.rrd"]  # no temporary file left
+    with pytest.raises(ValueError, match="no display"):
+        record(tr, meta, spawn=True)
+
+
+def test_recording_into_a_missing_directory_is_refused(tmp_path, ring):
+    meta, tr = ring
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        record(tr, meta, path=tmp_path / "nope" / "x.rrd")
+    assert list(tmp_path.iterdir()) == []

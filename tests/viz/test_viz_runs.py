@@ -146,3 +146,10 @@ def test_recording_agrees_with_the_results(tmp_path, sweep_files):
     rec = read_recording(record_rollout(early, scenario, path=tmp_path / "r.rrd", runs=[0], recording_id="x-seed7-run0"))
     assert rec.recording_id == "x-seed7-run0"
     assert len(rec.series("table/sliders/a/body", "Ellipses2D:centers").rows) == 4 + 1
+
+
+def test_recording_id_is_scenario_seed_and_runs():
+    from formation.viz.runs import run_recording_id
+
+    assert run_recording_id("docking_v1", 0, 5) == "docking_v1-seed0-run5"
+    assert run_recording_id("docking_v1", 3, np.array([0, 5, 9])) == "docking_v1-seed3-run0,5,9"
