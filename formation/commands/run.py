@@ -91,7 +91,11 @@ def run(args: argparse.Namespace) -> int:
             f"{float(out['air_used_kg'][i]):8.4f} {int(out['collision_count'][i]):10d} {int(out['edge_hit_count'][i]):9d}  {state}"
         )
     if args.dispersion:
-        disp = {k[len("dispersion/"):]: float(v) for k, v in out.items() if k.startswith("dispersion/")}
+        from formation.sweep.runner import param_column
+
+        # Named as the sweep's param.* columns (agents and phases by name).
+        disp = {param_column(scenario, k[len("dispersion/"):])[len("param."):]: float(v)
+                for k, v in out.items() if k.startswith("dispersion/")}
         if disp:
             print()
             for k, v in disp.items():
