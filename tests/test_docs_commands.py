@@ -10,7 +10,7 @@ Rules (so that a new page is covered without editing this file):
   ``text`` blocks are transcripts and synopses, not run.
 * ``formation ...`` runs as ``python -m formation.cli ...`` from this checkout;
   ``pip install ... && X`` runs ``X`` (installing is the environment's job);
-  ``--runs N`` is cut to :data:`DOC_RUNS` (small run counts, the same
+  a sweep's ``--runs N`` is cut to :data:`DOC_RUNS` (small run counts, the same
   commands). Each page's commands run in order in one fresh directory, with
   no display.
 * Expected output with ``error:`` means exit status 2; otherwise 0, or 1 for
@@ -98,7 +98,7 @@ def _argv(command: str) -> list[str]:
         command = rest
     tokens = shlex.split(command)
     for i, t in enumerate(tokens[:-1]):
-        if t == "--runs":
+        if t == "--runs" and tokens[:2] == ["formation", "sweep"]:  # (view's --runs are ids)
             tokens[i + 1] = str(min(int(tokens[i + 1]), DOC_RUNS))
     if tokens[0] == "formation":
         return [sys.executable, "-m", "formation.cli", *tokens[1:]]

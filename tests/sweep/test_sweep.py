@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -210,3 +211,16 @@ def test_ray_backend_gives_the_same_rows(reference, tmp_path):
     finally:
         ray.shutdown()
     assert_same_rows(reference.columns, res.columns)
+
+
+def test_progress_says_compiling_then_runs(reference, tmp_path, capsys):
+    """Without --quiet: a status line for the compile, then the bar (its ETA
+    after the compile); the timing line keeps compile and flights apart."""
+    args = [a for a in _cli_args(tmp_path / "p.parquet", N_RUNS) if a != "--quiet"]
+    assert main(args + ["--trajectories", "0,5"]) == 0  # the recording shape test_trajectories_file compiles
+    captured = capsys.readouterr()
+    err = captured.err
+    compiling = err.index("compiling the batched rollout")
+    assert compiling < err.index(f"{N_RUNS}/{N_RUNS}")
+    assert "re-flying and storing the trajectories of 2 runs" in err
+    assert re.search(rf"{N_RUNS} runs flown in [\d.]+ s \([\d.]+ runs/s\) after a [\d.]+ s compile", captured.out)
