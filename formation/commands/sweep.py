@@ -41,7 +41,7 @@ def add_parser(subparsers) -> None:
                    help="set a scenario field to a distribution or value (repeatable; below)")
     p.add_argument("--policy", default=None, metavar="NAME", help="fly every agent with this policy")
     p.add_argument("--chunk-size", type=args_.positive_int, default=None, metavar="K",
-                   help="runs per batched chunk (default: about N/20, 32 to 1024, evened out)")
+                   help="runs per batched chunk (default: about N/10, 128 to 1024, evened out)")
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--address", default=None, metavar="ADDR", help="Ray cluster address (default: start a local Ray)")
     p.add_argument("--connect-timeout", type=args_.positive_float, default=None, metavar="S",

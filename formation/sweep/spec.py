@@ -25,10 +25,11 @@ from formation.rollout import keys_of
 #: Largest chunk (runs per compiled batch) when ``--chunk-size`` is not given.
 DEFAULT_CHUNK_SIZE = 1024
 #: Without ``--chunk-size`` a sweep is cut into about this many chunks, so its
-#: progress bar moves (batches of 32 and 256 fly docking_v1 equally fast on the
-#: CPU: docs/sweeps.md), with chunks of at least :data:`MIN_AUTO_CHUNK` runs.
-PROGRESS_CHUNKS = 20
-MIN_AUTO_CHUNK = 32
+#: progress bar moves, with chunks of at least :data:`MIN_AUTO_CHUNK` runs
+#: (batches of 32 and 256 flew docking_v1 equally fast on the loaded 2-core
+#: machine of docs/sweeps.md; 128 keeps a margin for an idle one).
+PROGRESS_CHUNKS = 10
+MIN_AUTO_CHUNK = 128
 
 
 def auto_chunk_size(n_runs: int) -> int:
