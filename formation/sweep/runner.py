@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from formation.rollout import failure_name, run_batch
+from formation.rollout import compiled, failure_name, run_batch
 from formation.scenario import ScenarioError, from_dict
 from formation.scenario.loader import parse_toml
 from formation.sweep.spec import SweepSpec, run_keys
@@ -86,8 +86,6 @@ class ChunkRunner:
     def compile(self) -> None:
         """Compile the sweep's batched rollout now (ahead of time), so that the
         wait can be shown apart from the flying; the first chunk then reuses it."""
-        from formation.rollout import compiled
-
         keys = run_keys(self.spec.seed, np.zeros(self.batch, np.int64))
         compiled(self.scenario, dtype=jnp.float32).lower(keys).compile()
 

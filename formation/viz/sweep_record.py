@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from formation.progress import status_line
+
 
 def record_rerun(spec, run_id: int, path: str | Path, *, progress: bool = True) -> str:
     """Record run ``run_id`` of ``spec`` to ``path``; returns a line for the user.
@@ -16,8 +18,6 @@ def record_rerun(spec, run_id: int, path: str | Path, *, progress: bool = True) 
     The run is re-flown with ``record=True`` (a compile of its own, a minute or
     more): a status line on stderr says so while it lasts.
     """
-    from formation.progress import status_line
-
     try:
         from formation.viz import record_sweep_runs
     except ImportError as exc:
