@@ -1,31 +1,46 @@
 """The air system of one slider: tank, regulators, bearings and thruster flow.
 
-Model (``docs/air.md``; DESIGN "Air"):
+Promises (model in ``docs/air.md``; DESIGN "Air"):
 
-* Tank: isothermal gas, ``p V = Z(p) m R T`` with ``Z(p) = 1 + k p`` (p in bar).
-* Bearing branch (regulator at ``bearing_set_bar``): a steady mass flow while the
-  tank holds at least the set point. Below it the bearings lose their film, the
-  slider is *grounded*, and the flow falls in proportion to the tank pressure.
-* Thruster branch (regulator at ``thruster_set_bar``): full thrust at or above
-  the set point; below it the nozzle's chamber pressure follows the tank, and
-  thrust (and its mass flow) fall in proportion ``p / thruster_set_bar``.
-* An open thruster producing thrust ``T`` uses ``T / c`` kg/s.
-
-Float32: one substep draws about 1e-8 kg from about 0.3 kg, under float32's
-resolution of that sum (ulp 3e-8). The tank mass is therefore carried with a
-Kahan compensation term, so float32 and float64 fly the same flight.
+* :func:`substep` is the one home of the per-substep air physics; the world
+  step and :func:`formation.slider.substep` call it.
+* Pressures: tank pressures are absolute bar; regulator set points are gauge
+  (``AirParams.*_bar_gauge``), as the hardware sets them.
+* Tank: real gas, ``p = rho R T Z(rho, T)`` (``formation.gas``), isothermal at
+  room temperature by default; with ``AirParams.thermal`` its temperature
+  follows the blowdown (flow work out, natural-convection heat in from a wall
+  at room temperature).
+* The tank never falls below ambient pressure: the draw of a substep is
+  clipped at the mass it holds at ambient pressure, so "air used" never
+  exceeds the usable mass (:func:`usable_mass_kg`) and every flow falls to zero
+  as the tank reaches ambient.
+* Regulators deliver their set point while the tank is above it and pass the
+  tank pressure (wide open, their own drop neglected) below it.
+* Bearings (porous restrictors, viscous flow): mass flow ``~ p_s^2 - p_a^2`` of
+  their supply ``p_s``, calibrated at the set point; the slider is lifted
+  while the supply holds ``lift_min_bar_gauge``.
+* Thrusters: an ideal converging nozzle at the thruster supply, choked or not
+  (``formation.gas``): thrust and mass flow follow the supply continuously
+  below the set point and vanish at ambient; at fixed pressures the mass flow
+  goes as ``1 / sqrt(T0)``, ``T0`` the stagnation temperature (room
+  temperature, or with ``thermal`` the tank's less the regulator's
+  Joule-Thomson drop).
+* Float32: the tank mass is carried as a Kahan-compensated sum (one substep
+  draws 1e-8 to 1e-5 kg from about 0.28 kg, whose float32 spacing is 3e-8 kg),
+  so float32 and float64 fly the same flight.
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
-import numpy as np
 
+from formation import gas
 from formation.params import AirParams
 from formation.pytree import pytree_dataclass
 
-_PA_PER_BAR = 1.0e5
 _M3_PER_L = 1.0e-3
+_NEWTON_ITERATIONS = 6  # density from pressure: quadratic convergence from the ideal-gas guess
 
 
 @pytree_dataclass
@@ -40,7 +55,8 @@ class AirState:
             ``mass_kg`` and ``temperature_k``, kept up to date by
             :func:`initial_air` and :func:`substep`. Read it (or
             :func:`tank_pressure_bar`) instead of recomputing the gas law.
-        temperature_k: tank gas temperature, K (constant when isothermal).
+        temperature_k: tank gas temperature, K (room temperature unless
+            ``AirParams.thermal``).
     """
 
     mass_kg: jnp.ndarray
@@ -55,9 +71,9 @@ class AirStep:
 
     Attributes:
         supply_factor: the thrust scale of this substep, in [0, 1]: the thrust
-            an open valve delivers over its thrust at full supply, from the
-            supply at the substep's *start* (the same as
-            :func:`supply_factor` of the state passed in).
+            an open valve delivers over its thrust at the set point, from the
+            supply at the substep's *start* (the same as :func:`supply_factor`
+            of the state passed in).
         used_kg: air drawn from the tank over the substep, kg (>= 0).
         pressure_bar: tank pressure after the substep, bar absolute.
         lifted: bool, whether the bearings hold the slider off the table after
@@ -70,33 +86,61 @@ class AirStep:
     lifted: jnp.ndarray
 
 
-def _rt_over_v(air: AirParams) -> jnp.ndarray:
-    """R T / V in bar per kg."""
-    return air.gas_constant_j_kg_k * air.gas_temperature_k / (air.tank_volume_l * _M3_PER_L) / _PA_PER_BAR
+# --- gas law -----------------------------------------------------------------
 
 
-def mass_from_pressure(pressure_bar, air: AirParams):
-    """Tank air mass at a pressure, kg: ``m = p / (Z(p) R T / V)``."""
-    z = 1.0 + air.compressibility_per_bar * pressure_bar
-    return pressure_bar / (z * _rt_over_v(air))
+def _volume_m3(air: AirParams):
+    return air.tank_volume_l * _M3_PER_L
 
 
-def pressure_from_mass(mass_kg, air: AirParams):
-    """Tank pressure of a mass, bar: inverts ``p / Z(p) = m R T / V``."""
-    q = mass_kg * _rt_over_v(air)
-    return q / (1.0 - air.compressibility_per_bar * q)
+def _z(density, temperature_k, air: AirParams):
+    return gas.compressibility(density, temperature_k) if air.real_gas else jnp.ones_like(density * temperature_k)
+
+
+def _temperature(temperature_k, air: AirParams):
+    return air.ambient_temperature_k if temperature_k is None else temperature_k
+
+
+def pressure_from_mass(mass_kg, air: AirParams, temperature_k=None):
+    """Tank pressure, bar absolute: ``p = rho R T Z(rho, T)``, ``rho = m / V``.
+
+    ``temperature_k`` defaults to room temperature (the isothermal tank).
+    """
+    t = _temperature(temperature_k, air)
+    rho = mass_kg / _volume_m3(air)
+    return rho * air.gas_constant_j_kg_k * t * _z(rho, t, air) / gas.PA_PER_BAR
+
+
+def mass_from_pressure(pressure_bar, air: AirParams, temperature_k=None):
+    """Tank air mass at a pressure (bar absolute), kg: inverts
+    :func:`pressure_from_mass` by Newton's method from the ideal gas."""
+    t = _temperature(temperature_k, air)
+    q = pressure_bar * gas.PA_PER_BAR / (air.gas_constant_j_kg_k * t)  # rho Z
+    rho = q
+    if air.real_gas:
+        for _ in range(_NEWTON_ITERATIONS):
+            f, df = jax.jvp(lambda r: r * gas.compressibility(r, t), (rho,), (jnp.ones_like(rho),))
+            rho = rho - (f - q) / df
+    return rho * _volume_m3(air)
+
+
+def usable_mass_kg(pressure_bar, air: AirParams):
+    """The air a tank filled to ``pressure_bar`` at room temperature can give
+    before it reaches ambient pressure, kg: the bound of "air used"."""
+    return mass_from_pressure(pressure_bar, air) - mass_from_pressure(air.ambient_pressure_bar, air)
 
 
 def initial_air(pressure_bar, air: AirParams) -> AirState:
-    """A tank filled to ``pressure_bar`` (absolute)."""
+    """A tank filled to ``pressure_bar`` (absolute; at least ambient) at room temperature."""
     dtype = air.tank_volume_l.dtype
-    p = jnp.asarray(pressure_bar, dtype)
+    p = jnp.maximum(jnp.asarray(pressure_bar, dtype), air.ambient_pressure_bar)
     m = jnp.asarray(mass_from_pressure(p, air), dtype)
+    t = jnp.broadcast_to(air.ambient_temperature_k, m.shape).astype(dtype)
     return AirState(
         mass_kg=m,
         compensation_kg=jnp.zeros_like(m),
-        pressure_bar=jnp.asarray(pressure_from_mass(m, air), dtype),
-        temperature_k=jnp.broadcast_to(air.gas_temperature_k, m.shape).astype(dtype),
+        pressure_bar=jnp.maximum(pressure_from_mass(m, air, t), air.ambient_pressure_bar).astype(dtype),
+        temperature_k=t,
     )
 
 
@@ -111,9 +155,43 @@ def tank_pressure_bar(state: AirState, air: AirParams | None = None) -> jnp.ndar
     return state.pressure_bar
 
 
+# --- regulators, bearings, nozzles --------------------------------------------
+
+
+def bearing_supply_bar(pressure_bar, air: AirParams):
+    """Bearing regulator output, bar absolute: its set point, or the tank below it."""
+    return jnp.minimum(pressure_bar, air.ambient_pressure_bar + air.bearing_set_bar_gauge)
+
+
+def thruster_supply_bar(pressure_bar, air: AirParams):
+    """Thruster regulator output (the nozzles' stagnation pressure), bar absolute."""
+    return jnp.minimum(pressure_bar, air.ambient_pressure_bar + air.thruster_set_bar_gauge)
+
+
+def lifted(pressure_bar, air: AirParams):
+    """Whether the bearings hold the slider off the table at a tank pressure
+    (bar absolute): their supply holds at least ``lift_min_bar_gauge``."""
+    holds = air.bearing_set_bar_gauge >= air.lift_min_bar_gauge
+    return holds & (pressure_bar >= air.ambient_pressure_bar + air.lift_min_bar_gauge)
+
+
+def bearing_flow_kg_s(pressure_bar, air: AirParams):
+    """Mass flow of the bearings, kg/s: ``bearing_flow_kg_s`` at the set point,
+    ``~ p_s^2 - p_a^2`` of the supply ``p_s`` below it (viscous flow of a gas
+    through a porous restrictor), zero at ambient."""
+    pa = air.ambient_pressure_bar
+    ps = jnp.maximum(bearing_supply_bar(pressure_bar, air), pa)
+    p_set = pa + air.bearing_set_bar_gauge
+    return air.bearing_flow_kg_s * (ps - pa) * (ps + pa) / ((p_set - pa) * (p_set + pa))
+
+
 def thrust_supply_factor(pressure_bar, air: AirParams):
-    """Fraction of full thrust the thruster regulator can deliver, in [0, 1]."""
-    return jnp.clip(pressure_bar / air.thruster_set_bar, 0.0, 1.0)
+    """Thrust of an open valve over its thrust at the set point, in [0, 1]:
+    the converging nozzle's thrust at the thruster supply (``formation.gas``)."""
+    pa, g = air.ambient_pressure_bar, air.heat_capacity_ratio
+    p_set = pa + air.thruster_set_bar_gauge
+    full = gas.nozzle_thrust_per_area(p_set, pa, g)
+    return gas.nozzle_thrust_per_area(thruster_supply_bar(pressure_bar, air), pa, g) / full
 
 
 def supply_factor(state: AirState, air: AirParams) -> jnp.ndarray:
@@ -125,55 +203,80 @@ def supply_factor(state: AirState, air: AirParams) -> jnp.ndarray:
     return thrust_supply_factor(state.pressure_bar, air)
 
 
-def lifted(pressure_bar, air: AirParams):
-    """Whether the bearings hold the slider off the table at a tank pressure."""
-    return pressure_bar >= air.bearing_set_bar
+def nozzle_temperature_k(state: AirState, air: AirParams):
+    """Stagnation temperature at the nozzles, K: room temperature, or with
+    ``thermal`` the tank's less the regulator's Joule-Thomson drop."""
+    if not air.thermal:
+        return jnp.broadcast_to(air.ambient_temperature_k, state.pressure_bar.shape)
+    p_out = thruster_supply_bar(state.pressure_bar, air)
+    return state.temperature_k - gas.joule_thomson_drop_k(state.pressure_bar, p_out, state.temperature_k)
 
 
-def bearing_flow_kg_s(pressure_bar, air: AirParams):
-    """Mass flow of the bearings, kg/s: steady while regulated, then falling."""
-    return air.bearing_flow_kg_s * jnp.clip(pressure_bar / air.bearing_set_bar, 0.0, 1.0)
+def thruster_flow_per_newton(state: AirState, air: AirParams):
+    """Mass flow of open valves per newton of their *full-supply* thrust, kg/(N s).
 
-
-def draw(state: AirState, amount_kg: jnp.ndarray, air: AirParams | None = None) -> AirState:
-    """Remove ``amount_kg`` (>= 0) from the tank, compensated, never below zero.
-
-    With ``air`` given, the cached pressure is updated; without, it is left as
-    it was (the caller must then not read it).
+    ``1 / exhaust_velocity_m_s`` at the set point and room temperature; below
+    the set point it follows the nozzle's mass flux, and it goes as
+    ``1 / sqrt(T0)`` of the stagnation temperature.
     """
-    return _draw(state, amount_kg, air)[0]
+    pa, g = air.ambient_pressure_bar, air.heat_capacity_ratio
+    p_set = pa + air.thruster_set_bar_gauge
+    flux = gas.nozzle_mass_flux(thruster_supply_bar(state.pressure_bar, air), pa, g) / gas.nozzle_mass_flux(p_set, pa, g)
+    if air.thermal:
+        flux = flux * jnp.sqrt(air.ambient_temperature_k / nozzle_temperature_k(state, air))
+    return flux / air.exhaust_velocity_m_s
 
 
-def _draw(state: AirState, amount_kg, air: AirParams | None):
-    """:func:`draw`, also returning the amount actually drawn, kg."""
-    available = tank_mass_kg(state)
-    amount = jnp.clip(amount_kg, 0.0, available)
-    # Kahan summation of -amount into mass_kg.
+# --- one substep -------------------------------------------------------------
+
+
+def _kahan_draw(state: AirState, amount):
+    """Subtract ``amount`` (within ``[0, tank mass]``) from the compensated sum."""
     y = -amount - state.compensation_kg
     t = state.mass_kg + y
     comp = (t - state.mass_kg) - y
-    empty = amount >= available
-    out = state.replace(
-        mass_kg=jnp.where(empty, jnp.zeros_like(t), t),
-        compensation_kg=jnp.where(empty, jnp.zeros_like(comp), comp),
-    )
-    if air is not None:
-        out = out.replace(pressure_bar=pressure_from_mass(tank_mass_kg(out), air))
-    return out, amount
+    return t, comp
+
+
+def _temperature_after(state: AirState, air: AirParams, drawn_kg, dt_s):
+    """Tank temperature after drawing ``drawn_kg`` over ``dt_s`` (thermal tank).
+
+    Energy of the open system, internal energy ``u = cv T + U(rho)``
+    (``formation.gas.residual_energy_slope_j_kg``): the gas left behind does
+    the flow work ``p / rho = Z R T`` per kilogram pushed out, expands (``U``
+    rises as ``rho`` falls) and receives the wall's heat ``h A (T_wall - T)``:
+    ``m cv dT = -(Z R T - rho U'(rho)) dm_out + h A (T_wall - T) dt``. With no
+    heat this is the isentrope of the reference equation of state to 3.4 K
+    from 200 down to 8 bar (``tests/test_air.py``).
+    """
+    m = tank_mass_kg(state)
+    t = state.temperature_k
+    rho = m / _volume_m3(air)
+    wall = air.ambient_temperature_k
+    h = gas.natural_convection_w_m2_k(rho, t, wall, air.tank_bore_m)
+    heat_j = h * air.tank_wall_area_m2 * (wall - t) * dt_s
+    work_j_kg = _z(rho, t, air) * air.gas_constant_j_kg_k * t
+    if air.real_gas:
+        work_j_kg = work_j_kg - gas.residual_energy_slope_j_kg(rho, air.gas_constant_j_kg_k)
+    work_j = work_j_kg * drawn_kg
+    return t + (heat_j - work_j) / (m * air.gas_cv_j_kg_k)
 
 
 def substep(state: AirState, air: AirParams, thrust_full_n, dt_s) -> tuple[AirState, AirStep]:
     """Advance one slider's air system by one propagation substep.
 
-    The one home of the per-substep air physics: the world step and
-    :func:`formation.slider.substep` both call it.
+    The flows are those of the supply at the substep's start (explicit Euler,
+    as the slider's thrust), the draw is clipped so that the tank stays at or
+    above ambient pressure, then the temperature (``thermal``) and the cached
+    pressure are updated.
 
     Args:
         state: the tank at the substep's start.
         air: the slider's air parameters.
         thrust_full_n: the total thrust the valves open in this substep would
-            deliver at full supply, N (sum over open valves of their thrust
-            including hardware scale and noise; 0 when none is open).
+            deliver at full supply (the set point), N: the sum over open valves
+            of their thrust including hardware scale and noise; 0 when none is
+            open.
         dt_s: the substep length, s.
 
     Returns:
@@ -183,39 +286,55 @@ def substep(state: AirState, air: AirParams, thrust_full_n, dt_s) -> tuple[AirSt
     """
     pressure = state.pressure_bar
     supply = thrust_supply_factor(pressure, air)
-    used = (bearing_flow_kg_s(pressure, air) + supply * thrust_full_n / air.exhaust_velocity_m_s) * dt_s
-    new, used = _draw(state, used, air)
-    return new, AirStep(supply_factor=supply, used_kg=used, pressure_bar=new.pressure_bar, lifted=lifted(new.pressure_bar, air))
+    rate = bearing_flow_kg_s(pressure, air) + thrust_full_n * thruster_flow_per_newton(state, air)
+    want = jnp.maximum(rate * dt_s, 0.0)
+    mass = tank_mass_kg(state)
+    pa = air.ambient_pressure_bar
+    if air.thermal:
+        # The floor is the mass at ambient pressure at the temperature the
+        # gas would reach: drawing less only warms it more, so the tank ends
+        # at or above ambient.
+        t_want = _temperature_after(state, air, want, dt_s)
+        used = jnp.clip(want, 0.0, jnp.maximum(mass - mass_from_pressure(pa, air, t_want), 0.0))
+        temperature = _temperature_after(state, air, used, dt_s)
+    else:
+        used = jnp.clip(want, 0.0, jnp.maximum(mass - mass_from_pressure(pa, air), 0.0))
+        temperature = state.temperature_k
+    m_new, comp = _kahan_draw(state, used)
+    # max(): the inversion's rounding only; the clip above keeps the gas at or above ambient.
+    p_new = jnp.maximum(pressure_from_mass(m_new - comp, air, temperature), pa)
+    new = AirState(mass_kg=m_new, compensation_kg=comp, pressure_bar=p_new, temperature_k=temperature)
+    return new, AirStep(supply_factor=supply, used_kg=used, pressure_bar=p_new, lifted=lifted(p_new, air))
+
+
+def draw(state: AirState, amount_kg, air: AirParams) -> AirState:
+    """Remove ``amount_kg`` (>= 0) from an isothermal tank, compensated, never
+    below ambient pressure; the cached pressure follows."""
+    floor = mass_from_pressure(air.ambient_pressure_bar, air)
+    amount = jnp.clip(amount_kg, 0.0, jnp.maximum(tank_mass_kg(state) - floor, 0.0))
+    m, comp = _kahan_draw(state, amount)
+    p = jnp.maximum(pressure_from_mass(m - comp, air, state.temperature_k), air.ambient_pressure_bar)
+    return state.replace(mass_kg=m, compensation_kg=comp, pressure_bar=p)
 
 
 def flight_time_s(air: AirParams, initial_bar: float, mean_open_thrust_n: float, dt_s: float = 0.01) -> float:
-    """Flight time (until the slider grounds) for a steady mean thruster use.
+    """Flight time (until the slider grounds) for a steady mean thruster use, s.
 
-    A float64 NumPy integration of the same model, used to calibrate the bearing
-    flow and as a reference for the simulated trial (``docs/air.md``).
-
-    Args:
-        air: air parameters (scalars).
-        initial_bar: initial tank pressure, bar absolute.
-        mean_open_thrust_n: time-averaged thrust of the open valves at full
-            supply, N (e.g. 0.3 x 0.7 N for "one valve open 30 % of the time").
-        dt_s: integration step, s.
-
-    Returns:
-        Seconds until the tank falls below the bearing set point.
+    :func:`substep` with a constant full-supply thrust ``mean_open_thrust_n``
+    (e.g. 0.3 x 0.7 N for "one valve open 30 % of the time"), from
+    ``initial_bar`` (absolute) until the bearings no longer lift; the steady
+    counterpart of the trial (``docs/air.md``).
     """
-    a = {k: float(np.asarray(v)) for k, v in vars(air).items()}
-    rtv = a["gas_constant_j_kg_k"] * a["gas_temperature_k"] / (a["tank_volume_l"] * _M3_PER_L) / _PA_PER_BAR
-    k = a["compressibility_per_bar"]
-    m = initial_bar / ((1.0 + k * initial_bar) * rtv)
-    t = 0.0
-    while True:
-        q = m * rtv
-        p = q / (1.0 - k * q)
-        if p < a["bearing_set_bar"]:
-            return t
-        thrust = mean_open_thrust_n * min(p / a["thruster_set_bar"], 1.0)
-        m -= (a["bearing_flow_kg_s"] + thrust / a["exhaust_velocity_m_s"]) * dt_s
-        t += dt_s
-        if t > 1.0e6:
-            raise ValueError("flight does not end: no air is drawn")
+    s0 = initial_air(initial_bar, air)
+    thrust = jnp.asarray(mean_open_thrust_n, s0.mass_kg.dtype)
+
+    def cond(c):
+        s, k = c
+        return lifted(s.pressure_bar, air) & (k < 10**8)
+
+    def body(c):
+        s, k = c
+        return substep(s, air, thrust, dt_s)[0], k + 1
+
+    _, k = jax.jit(lambda s: jax.lax.while_loop(cond, body, (s, jnp.asarray(0, jnp.int32))))(s0)
+    return float(k) * dt_s

@@ -159,42 +159,77 @@ class ThrusterParams:
 class AirParams:
     """Pneumatics of one slider (see ``docs/air.md`` for the model and calibration).
 
-    Pressures are absolute, in bar. The tank is isothermal, with a compressibility
-    factor ``Z = 1 + compressibility_per_bar * p``.
+    One pressure convention throughout: tank and flow pressures are absolute
+    (``tank_pressure_bar``, ``ambient_pressure_bar``); the regulator set points
+    and the lift threshold are gauge, as the hardware's regulators set them
+    (``*_bar_gauge``).
 
     Attributes:
         tank_volume_l: tank volume. Paper, Sec. "Air Management System": 1.2 L.
         tank_rating_bar: the tank's rated pressure. Paper: 300 bar.
-        gas_temperature_k: tank gas temperature (isothermal). DESIGN: 293.15 K.
-        gas_constant_j_kg_k: specific gas constant of air, 287.05 J/(kg K).
-        compressibility_per_bar: slope of Z(p); 2.5e-4 gives Z(200 bar) = 1.05,
-            close to air at room temperature. 0 makes the gas ideal.
-        bearing_set_bar: bearing regulator set point. Paper: 5 bar. Below it
-            the slider grounds.
-        thruster_set_bar: thruster regulator set point. Paper: 7 bar. Below it
-            thrust falls in proportion to the tank pressure.
-        bearing_flow_kg_s: steady mass flow of the three bearings while lifted.
+        ambient_pressure_bar: room pressure, absolute. ISO 2533 standard
+            atmosphere: 1.01325 bar.
+        ambient_temperature_k: room and fill temperature. DESIGN: 293.15 K.
+            The isothermal tank stays at it; it is the wall temperature of the
+            thermal tank.
+        gas_constant_j_kg_k: specific gas constant of air, 287.05 J/(kg K)
+            (Lemmon et al. 2000: 287.049).
+        heat_capacity_ratio: ``gamma`` of air for the nozzle flow, 1.4.
+        gas_cv_j_kg_k: ideal-gas isochoric heat capacity of the tank gas
+            (thermal tank; the real-gas part of the internal energy is in
+            ``formation.gas``). Air at 293 K: 717.6 J/(kg K) (Lemmon et al. 2000).
+        tank_wall_area_m2: inside area of the tank wall (thermal tank). A 1.2 L
+            cylinder of 100 mm bore with hemispherical ends: 0.058 m^2
+            (``docs/air.md``).
+        tank_bore_m: inside diameter, the length of the natural-convection
+            correlation (thermal tank). 0.100 m (``docs/air.md``).
+        bearing_set_bar_gauge: bearing regulator set point. Paper, Sec.
+            "Initial Test": 5 bar (gauge, as the Festo MS2-LR sets it).
+        thruster_set_bar_gauge: thruster regulator set point. Paper: 7 bar.
+        lift_min_bar_gauge: bearing supply below which the film no longer
+            carries the slider: it grounds. DESIGN: the bearing set point (the
+            flight ends when its regulator drops out; ``docs/air.md``).
+        bearing_flow_kg_s: mass flow of the three bearings at their set point.
             Calibrated to the paper's initial trial (``docs/air.md``).
-        exhaust_velocity_m_s: effective exhaust velocity ``c``; an open thruster
-            uses ``T / c`` kg/s. 0.9 x the isentropic value for air from 8 bar
-            absolute to 1 atm at 293 K (513 m/s).
+        exhaust_velocity_m_s: effective exhaust velocity ``c`` at the thruster
+            set point and a stagnation temperature of ``ambient_temperature_k``:
+            an open thruster there uses ``T / c`` kg/s. 0.9 x the ideal
+            converging nozzle from 7 bar gauge into 1 atm at 293.15 K
+            (``docs/air.md``).
+        thermal: static; ``False`` (default): isothermal tank, nozzles fed at
+            room temperature. ``True``: tank blowdown with wall heat transfer,
+            Joule-Thomson cooling across the thruster regulator.
+        real_gas: static; ``True`` (default): ``Z(rho, T)`` of air
+            (``formation.gas``). ``False``: ideal gas (``Z = 1``).
     """
 
     tank_volume_l: jnp.ndarray
     tank_rating_bar: jnp.ndarray
-    gas_temperature_k: jnp.ndarray
+    ambient_pressure_bar: jnp.ndarray
+    ambient_temperature_k: jnp.ndarray
     gas_constant_j_kg_k: jnp.ndarray
-    compressibility_per_bar: jnp.ndarray
-    bearing_set_bar: jnp.ndarray
-    thruster_set_bar: jnp.ndarray
+    heat_capacity_ratio: jnp.ndarray
+    gas_cv_j_kg_k: jnp.ndarray
+    tank_wall_area_m2: jnp.ndarray
+    tank_bore_m: jnp.ndarray
+    bearing_set_bar_gauge: jnp.ndarray
+    thruster_set_bar_gauge: jnp.ndarray
+    lift_min_bar_gauge: jnp.ndarray
     bearing_flow_kg_s: jnp.ndarray
     exhaust_velocity_m_s: jnp.ndarray
+    thermal: bool = static_field(default=False)
+    real_gas: bool = static_field(default=True)
 
 
 # Calibrated in docs/air.md (script: docs/scripts/calibrate_air.py):
-# 200 bar, thrusters open 30 % of the flight (one-valve equivalent), 7 min flight.
-CALIBRATED_BEARING_FLOW_KG_S = 1.73254e-4
-DEFAULT_EXHAUST_VELOCITY_M_S = 460.0
+# 200 bar gauge, thrusters open 30 % of the flight (one-valve equivalent), 7 min flight.
+CALIBRATED_BEARING_FLOW_KG_S = 1.61769e-4
+NOZZLE_EFFICIENCY = 0.9  # DESIGN: losses of a small 3D-printed nozzle (docs/air.md)
+AMBIENT_PRESSURE_BAR = 1.01325  # ISO 2533
+AMBIENT_TEMPERATURE_K = 293.15  # DESIGN
+# 0.9 x formation.gas.ideal_exhaust_velocity_m_s(8.01325, 1.01325, 293.15, 1.4,
+# 287.05) = 0.9 x 483.562 m/s (tests/test_air.py recomputes it).
+DEFAULT_EXHAUST_VELOCITY_M_S = 435.2062
 
 
 @pytree_dataclass
@@ -255,19 +290,30 @@ def thrusters_from_layout(position_m, nozzle_angle_rad, max_thrust_n=PAPER_MAX_T
     )
 
 
-def default_air(dtype=jnp.float32) -> AirParams:
-    """The paper's air system with the calibrated bearing flow."""
+def default_air(dtype=jnp.float32, *, thermal: bool = False) -> AirParams:
+    """The paper's air system with the calibrated bearing flow.
+
+    Args:
+        dtype: float dtype of the leaves.
+        thermal: the thermal tank and regulator model (``AirParams.thermal``).
+    """
     f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
     return AirParams(
         tank_volume_l=f(1.2),
         tank_rating_bar=f(300.0),
-        gas_temperature_k=f(293.15),
+        ambient_pressure_bar=f(AMBIENT_PRESSURE_BAR),
+        ambient_temperature_k=f(AMBIENT_TEMPERATURE_K),
         gas_constant_j_kg_k=f(287.05),
-        compressibility_per_bar=f(2.5e-4),
-        bearing_set_bar=f(5.0),
-        thruster_set_bar=f(7.0),
+        heat_capacity_ratio=f(1.4),
+        gas_cv_j_kg_k=f(717.6),
+        tank_wall_area_m2=f(0.058),
+        tank_bore_m=f(0.100),
+        bearing_set_bar_gauge=f(5.0),
+        thruster_set_bar_gauge=f(7.0),
+        lift_min_bar_gauge=f(5.0),
         bearing_flow_kg_s=f(CALIBRATED_BEARING_FLOW_KG_S),
         exhaust_velocity_m_s=f(DEFAULT_EXHAUST_VELOCITY_M_S),
+        thermal=thermal,
     )
 
 

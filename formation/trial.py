@@ -1,6 +1,7 @@
 """A scenario-free reproduction of the paper's initial trial (Sec. "Initial Test").
 
-The trial: tank at 200 bar, bearings on throughout, the slider flown by RC in
+The trial: tank at 200 bar (gauge, as a tank gauge reads it: 201.325 bar
+absolute, the tank convention of ``formation.air``), bearings on throughout, the slider flown by RC in
 the directed motions of the paper's table, "thrusters on about 30 % of the
 flight", about 7 minutes of flight. We read "30 %" as the summed valve-open
 time of all thrusters being 30 % of the flight (one valve open 30 % of the time
@@ -11,6 +12,10 @@ The RC profile cycles through the six directed motions in slots of
 ``slot_steps`` control steps, commanding the slot's motion for the first
 ``on_steps`` of them. With 80-step slots and 9 on-steps the mean valve
 fraction over a cycle is ``9/80 * (4*2 + 2*4)/6 = 0.30``.
+
+The flight ends when the slider grounds: the tank falls below the lift
+threshold (``AirParams.lift_min_bar_gauge`` over ambient); the flown profile
+goes on after it, to show the tank floored at ambient.
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ from formation.params import SliderParams, default_params
 from formation.slider import control_step, initial_slider
 from formation.thrusters import MOTION_NAMES, directed_motion_command
 
-TRIAL_PRESSURE_BAR = 200.0  # Paper, Sec. "Initial Test"
+TRIAL_FILL_BAR_GAUGE = 200.0  # Paper, Sec. "Initial Test": filled to 200 bar (a tank gauge)
+TRIAL_PRESSURE_BAR = TRIAL_FILL_BAR_GAUGE + 1.01325  # the same, absolute (formation.air's tank convention)
 TRIAL_FLIGHT_TIME_S = 7 * 60.0  # Paper: "about 7 minutes of flight time"
 TRIAL_VALVE_FRACTION = 0.30  # Paper: "on-time ... 30 % of the entire flight time"
 
@@ -44,12 +50,13 @@ def fly_trial(params: SliderParams | None = None, pressure_bar: float = TRIAL_PR
 
     Args:
         params: the slider (default: the paper's, float32).
-        pressure_bar: initial tank pressure.
+        pressure_bar: initial tank pressure, bar absolute (default: the
+            paper's 200 bar gauge).
         max_time_s: simulated time limit.
 
     Returns:
-        dict of NumPy arrays per control step: ``time_s``, ``pressure_bar``,
-        ``air_used_kg`` (cumulative), ``open_valves`` (mean number of open
+        dict of NumPy arrays per control step: ``time_s``, ``pressure_bar``
+        (absolute), ``temperature_k`` (tank gas), ``air_used_kg`` (cumulative), ``open_valves`` (mean number of open
         valves over the step), ``grounded``, ``grounded_at_s``; and ``flight_time_s``, the first time the
         slider was grounded (``nan`` if it never grounded).
     """
@@ -74,7 +81,8 @@ def _fly(params, pressure_bar, steps):
         new, trace = control_step(params, s, cmd)
         row = {
             "time_s": (k + 1) * dt,
-            "pressure_bar": air_model.tank_pressure_bar(new.air, params.air),
+            "pressure_bar": air_model.tank_pressure_bar(new.air),
+            "temperature_k": new.air.temperature_k,
             "air_used_kg": m0 - air_model.tank_mass_kg(new.air),
             "open_valves": jnp.sum(trace.valve_open_s) / dt,
             "grounded": new.grounded,
@@ -87,15 +95,16 @@ def _fly(params, pressure_bar, steps):
 
 
 def grounded_at_s(params, before, after, start_s):
-    """When, within a control step, the tank passed the bearing set point.
+    """When, within a control step, the tank passed the lift threshold.
 
-    Interpolated linearly in the air drawn over the step (the draw rate is
-    nearly constant within 0.5 s), then rounded up to the substep.
+    Interpolated linearly in the tank pressure over the step (nearly linear
+    within 0.5 s), then rounded up to the substep.
     """
-    m0 = air_model.tank_mass_kg(before.air)
-    m1 = air_model.tank_mass_kg(after.air)
-    m_set = air_model.mass_from_pressure(params.air.bearing_set_bar, params.air)
-    frac = jnp.clip((m0 - m_set) / jnp.maximum(m0 - m1, 1e-30), 0.0, 1.0)
+    air = params.air
+    p0 = air_model.tank_pressure_bar(before.air)
+    p1 = air_model.tank_pressure_bar(after.air)
+    p_lift = air.ambient_pressure_bar + air.lift_min_bar_gauge
+    frac = jnp.clip((p0 - p_lift) / jnp.maximum(p0 - p1, 1e-30), 0.0, 1.0)
     sub = params.timing.substep_dt_s
     t = start_s + jnp.ceil(frac * params.timing.control_dt_s / sub) * sub
     return jnp.where(before.grounded, start_s, t)

@@ -60,7 +60,7 @@ def test_stuck_open_fires_without_command_and_stuck_closed_never(p64):
 
 
 def test_grounded_slider_stops_and_stays(p64):
-    s = initial_slider(jnp.array([1.0, 1.0, 0.0, 0.2, 0.0, 0.1]), 5.05, p64)
+    s = initial_slider(jnp.array([1.0, 1.0, 0.0, 0.2, 0.0, 0.1]), 6.05, p64)  # just above the lift threshold, 6.013 bar
     out = s
     for _ in range(4):
         out, _ = _step(p64, out, jnp.full(8, 0.7))

@@ -16,8 +16,9 @@ def add_parser(sub) -> None:
         "30 % of the time, until the air bearings ground it; print the flight time (the paper: about "
         "7 minutes), the mean open valves and the air used (docs/air.md).",
     )
-    p.add_argument("--pressure-bar", type=args_.positive_float, default=200.0,
-                   help="initial tank pressure, bar, at most the 300 bar rating (default 200)")
+    p.add_argument("--pressure-bar", type=args_.positive_float, default=201.01325,
+                   help="initial tank pressure, bar absolute, at most the 300 bar rating "
+                   "(default 201.01325: the paper's 200 bar gauge)")
     p.add_argument("--float64", action="store_true", help="fly in float64 instead of float32")
     p.set_defaults(func=run)
 

@@ -159,7 +159,8 @@ def test_grounded_slider_stops_and_is_immovable():
 
 def test_low_pressure_grounds():
     params = quiet(1)
-    s0 = state_of(params, [[2.0, 2.0, 0.0, 0.5, 0.0, 0.1]], pressure=5.0001)
+    # Just above the lift threshold: 5 bar gauge on the bearings, 6.01325 bar absolute.
+    s0 = state_of(params, [[2.0, 2.0, 0.0, 0.5, 0.0, 0.1]], pressure=6.0134)
     s1, trace, events = run(params, s0, 2)
     assert bool(s1.sliders.grounded[0])
     assert any(bool(e.newly_grounded[0]) for e in events)
