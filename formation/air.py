@@ -40,7 +40,7 @@ from formation.params import AirParams
 from formation.pytree import pytree_dataclass
 
 _M3_PER_L = 1.0e-3
-_NEWTON_ITERATIONS = 6  # density from pressure: quadratic convergence from the ideal-gas guess
+_NEWTON_ITERATIONS = 6  # density from pressure up to 300 bar: converged to rounding
 
 
 @pytree_dataclass
@@ -52,17 +52,23 @@ class AirState:
         compensation_kg: Kahan compensation; the true mass is
             ``mass_kg - compensation_kg`` (see :func:`tank_mass_kg`).
         pressure_bar: tank pressure, bar absolute, a cache of the gas law at
-            ``mass_kg`` and ``temperature_k``, kept up to date by
-            :func:`initial_air` and :func:`substep`. Read it (or
+            ``mass_kg`` and ``temperature_k``, kept up to date (as the other
+            caches) by :func:`initial_air`, :func:`substep` and :func:`draw`. Read it (or
             :func:`tank_pressure_bar`) instead of recomputing the gas law.
         temperature_k: tank gas temperature, K (room temperature unless
             ``AirParams.thermal``).
+        supply_factor: cache of :func:`thrust_supply_factor` at
+            ``pressure_bar``: the thrust scale of a substep starting here.
+        flux_factor: cache of the nozzles' mass flux at ``pressure_bar`` over
+            that at the set point (before the stagnation temperature).
     """
 
     mass_kg: jnp.ndarray
     compensation_kg: jnp.ndarray
     pressure_bar: jnp.ndarray
     temperature_k: jnp.ndarray
+    supply_factor: jnp.ndarray
+    flux_factor: jnp.ndarray
 
 
 @pytree_dataclass
@@ -111,17 +117,32 @@ def pressure_from_mass(mass_kg, air: AirParams, temperature_k=None):
     return rho * air.gas_constant_j_kg_k * t * _z(rho, t, air) / gas.PA_PER_BAR
 
 
+def _density_from_pressure(pressure_bar, t, air: AirParams, iterations: int):
+    """Solve ``rho Z(rho, T) = p / (R T)`` by Newton's method (analytic slope)."""
+    q = pressure_bar * gas.PA_PER_BAR / (air.gas_constant_j_kg_k * t)
+    if not air.real_gas:
+        return q
+    x = gas.FIT_TEMPERATURE_K / t - 1.0
+    (a1, b1), (a2, b2), (a3, b3) = gas.Z_VIRIAL
+    c1, c2, c3 = a1 + b1 * x, a2 + b2 * x, a3 + b3 * x
+    rho = q / (1.0 + c1 * q)  # the second virial coefficient only: exact to 2e-6 at 1 bar
+    for _ in range(iterations):
+        f = rho * (1.0 + rho * (c1 + rho * (c2 + rho * c3))) - q
+        df = 1.0 + rho * (2.0 * c1 + rho * (3.0 * c2 + rho * 4.0 * c3))
+        rho = rho - f / df
+    return rho
+
+
 def mass_from_pressure(pressure_bar, air: AirParams, temperature_k=None):
     """Tank air mass at a pressure (bar absolute), kg: inverts
-    :func:`pressure_from_mass` by Newton's method from the ideal gas."""
+    :func:`pressure_from_mass` by Newton's method."""
     t = _temperature(temperature_k, air)
-    q = pressure_bar * gas.PA_PER_BAR / (air.gas_constant_j_kg_k * t)  # rho Z
-    rho = q
-    if air.real_gas:
-        for _ in range(_NEWTON_ITERATIONS):
-            f, df = jax.jvp(lambda r: r * gas.compressibility(r, t), (rho,), (jnp.ones_like(rho),))
-            rho = rho - (f - q) / df
-    return rho * _volume_m3(air)
+    return _density_from_pressure(pressure_bar, t, air, _NEWTON_ITERATIONS) * _volume_m3(air)
+
+
+def _floor_mass_kg(air: AirParams, temperature_k):
+    """The mass the tank holds at ambient pressure (two Newton steps suffice there)."""
+    return _density_from_pressure(air.ambient_pressure_bar, temperature_k, air, 2) * _volume_m3(air)
 
 
 def usable_mass_kg(pressure_bar, air: AirParams):
@@ -136,11 +157,21 @@ def initial_air(pressure_bar, air: AirParams) -> AirState:
     p = jnp.maximum(jnp.asarray(pressure_bar, dtype), air.ambient_pressure_bar)
     m = jnp.asarray(mass_from_pressure(p, air), dtype)
     t = jnp.broadcast_to(air.ambient_temperature_k, m.shape).astype(dtype)
+    return _cached(m, jnp.zeros_like(m), t, air)
+
+
+def _cached(mass_kg, compensation_kg, temperature_k, air: AirParams) -> AirState:
+    """An AirState with its caches (pressure, nozzle ratios) filled in."""
+    # max(): the inversion's rounding only; the draws keep the gas at or above ambient.
+    p = jnp.maximum(pressure_from_mass(mass_kg - compensation_kg, air, temperature_k), air.ambient_pressure_bar)
+    supply, flux = _nozzle_ratios(p, air)
     return AirState(
-        mass_kg=m,
-        compensation_kg=jnp.zeros_like(m),
-        pressure_bar=jnp.maximum(pressure_from_mass(m, air, t), air.ambient_pressure_bar).astype(dtype),
-        temperature_k=t,
+        mass_kg=mass_kg,
+        compensation_kg=compensation_kg,
+        pressure_bar=p,
+        temperature_k=temperature_k,
+        supply_factor=supply,
+        flux_factor=flux,
     )
 
 
@@ -188,19 +219,26 @@ def bearing_flow_kg_s(pressure_bar, air: AirParams):
 def thrust_supply_factor(pressure_bar, air: AirParams):
     """Thrust of an open valve over its thrust at the set point, in [0, 1]:
     the converging nozzle's thrust at the thruster supply (``formation.gas``)."""
+    return _nozzle_ratios(pressure_bar, air)[0]
+
+
+def _nozzle_ratios(pressure_bar, air: AirParams):
+    """Thrust and mass flux of the nozzles at the thruster supply over their
+    values at the set point (one nozzle evaluation for both)."""
     pa, g = air.ambient_pressure_bar, air.heat_capacity_ratio
-    p_set = pa + air.thruster_set_bar_gauge
-    full = gas.nozzle_thrust_per_area(p_set, pa, g)
-    return gas.nozzle_thrust_per_area(thruster_supply_bar(pressure_bar, air), pa, g) / full
+    thrust, flux = gas.nozzle(thruster_supply_bar(pressure_bar, air), pa, g)
+    thrust_set, flux_set = gas.nozzle(pa + air.thruster_set_bar_gauge, pa, g)
+    return thrust / thrust_set, flux / flux_set
 
 
 def supply_factor(state: AirState, air: AirParams) -> jnp.ndarray:
     """The thrust scale of a substep that starts from ``state``, in [0, 1].
 
-    Cheap (reads the cached pressure); :func:`substep` reports the same value
-    as ``AirStep.supply_factor``.
+    Cheap (reads the cache); :func:`substep` reports the same value as
+    ``AirStep.supply_factor``.
     """
-    return thrust_supply_factor(state.pressure_bar, air)
+    del air  # cached in the state
+    return state.supply_factor
 
 
 def nozzle_temperature_k(state: AirState, air: AirParams):
@@ -219,9 +257,11 @@ def thruster_flow_per_newton(state: AirState, air: AirParams):
     the set point it follows the nozzle's mass flux, and it goes as
     ``1 / sqrt(T0)`` of the stagnation temperature.
     """
-    pa, g = air.ambient_pressure_bar, air.heat_capacity_ratio
-    p_set = pa + air.thruster_set_bar_gauge
-    flux = gas.nozzle_mass_flux(thruster_supply_bar(state.pressure_bar, air), pa, g) / gas.nozzle_mass_flux(p_set, pa, g)
+    return _flow_per_newton(state, air, state.flux_factor)
+
+
+def _flow_per_newton(state: AirState, air: AirParams, flux_ratio):
+    flux = flux_ratio
     if air.thermal:
         flux = flux * jnp.sqrt(air.ambient_temperature_k / nozzle_temperature_k(state, air))
     return flux / air.exhaust_velocity_m_s
@@ -285,8 +325,8 @@ def substep(state: AirState, air: AirParams, thrust_full_n, dt_s) -> tuple[AirSt
         full-supply thrust), the air drawn, and the pressure and lift after.
     """
     pressure = state.pressure_bar
-    supply = thrust_supply_factor(pressure, air)
-    rate = bearing_flow_kg_s(pressure, air) + thrust_full_n * thruster_flow_per_newton(state, air)
+    supply = state.supply_factor
+    rate = bearing_flow_kg_s(pressure, air) + thrust_full_n * _flow_per_newton(state, air, state.flux_factor)
     want = jnp.maximum(rate * dt_s, 0.0)
     mass = tank_mass_kg(state)
     pa = air.ambient_pressure_bar
@@ -295,26 +335,23 @@ def substep(state: AirState, air: AirParams, thrust_full_n, dt_s) -> tuple[AirSt
         # gas would reach: drawing less only warms it more, so the tank ends
         # at or above ambient.
         t_want = _temperature_after(state, air, want, dt_s)
-        used = jnp.clip(want, 0.0, jnp.maximum(mass - mass_from_pressure(pa, air, t_want), 0.0))
+        used = jnp.clip(want, 0.0, jnp.maximum(mass - _floor_mass_kg(air, t_want), 0.0))
         temperature = _temperature_after(state, air, used, dt_s)
     else:
-        used = jnp.clip(want, 0.0, jnp.maximum(mass - mass_from_pressure(pa, air), 0.0))
+        used = jnp.clip(want, 0.0, jnp.maximum(mass - _floor_mass_kg(air, air.ambient_temperature_k), 0.0))
         temperature = state.temperature_k
     m_new, comp = _kahan_draw(state, used)
-    # max(): the inversion's rounding only; the clip above keeps the gas at or above ambient.
-    p_new = jnp.maximum(pressure_from_mass(m_new - comp, air, temperature), pa)
-    new = AirState(mass_kg=m_new, compensation_kg=comp, pressure_bar=p_new, temperature_k=temperature)
-    return new, AirStep(supply_factor=supply, used_kg=used, pressure_bar=p_new, lifted=lifted(p_new, air))
+    new = _cached(m_new, comp, temperature, air)
+    return new, AirStep(supply_factor=supply, used_kg=used, pressure_bar=new.pressure_bar, lifted=lifted(new.pressure_bar, air))
 
 
 def draw(state: AirState, amount_kg, air: AirParams) -> AirState:
     """Remove ``amount_kg`` (>= 0) from an isothermal tank, compensated, never
     below ambient pressure; the cached pressure follows."""
-    floor = mass_from_pressure(air.ambient_pressure_bar, air)
+    floor = _floor_mass_kg(air, state.temperature_k)
     amount = jnp.clip(amount_kg, 0.0, jnp.maximum(tank_mass_kg(state) - floor, 0.0))
     m, comp = _kahan_draw(state, amount)
-    p = jnp.maximum(pressure_from_mass(m - comp, air, state.temperature_k), air.ambient_pressure_bar)
-    return state.replace(mass_kg=m, compensation_kg=comp, pressure_bar=p)
+    return _cached(m, comp, state.temperature_k, air)
 
 
 def flight_time_s(air: AirParams, initial_bar: float, mean_open_thrust_n: float, dt_s: float = 0.01) -> float:

@@ -100,38 +100,45 @@ def critical_pressure_ratio(gamma):
     return (2.0 / (gamma + 1.0)) ** (gamma / (gamma - 1.0))
 
 
-def nozzle_thrust_per_area(p0_bar, pa_bar, gamma):
-    """Thrust of an ideal converging nozzle per throat area, bar (= 1e5 N/m^2).
+def nozzle(p0_bar, pa_bar, gamma):
+    """Thrust per throat area and mass flux of an ideal converging nozzle.
 
-    Choked (``pa / p0`` at or below the critical ratio): sonic exit at
-    ``p0 * ratio``, thrust ``A [p0 (1 + gamma) ratio - pa]`` (momentum plus
-    exit pressure). Unchoked: the exit is at ambient pressure, thrust
-    ``gamma pa M^2 A`` with ``M`` the exit Mach number. Zero at ``p0 = pa``.
+    Returns ``(thrust_per_area, mass_flux)``, both in bar: thrust per throat
+    area (1 bar = 1e5 N/m^2), and ``mdot sqrt(R T0) / A`` (multiply by
+    ``1e5 A / sqrt(R T0)`` for kg/s: at fixed pressures the mass flow goes as
+    ``1 / sqrt(T0)``).
+
+    Choked (``pa / p0`` at or below the critical ratio ``c``): sonic exit at
+    ``c p0``, thrust ``A [p0 (1 + gamma) c - pa]`` (momentum plus exit
+    pressure), flux ``p0 sqrt(gamma) (2 / (gamma + 1))^((gamma + 1) / (2
+    (gamma - 1)))``. Unchoked: the exit is at ambient pressure, with
+    ``s = (pa / p0)^((gamma - 1) / gamma)`` the exit Mach number is
+    ``M^2 = 2 / (gamma - 1) (1 / s - 1)``, thrust ``gamma pa M^2 A``, flux
+    ``p0 sqrt(2 gamma / (gamma - 1) (pr / s)^2 (1 - s))``. Written so that one
+    power of the pressure ratio serves both (the substep's cost).
     """
     p0 = jnp.maximum(p0_bar, pa_bar)
-    crit = critical_pressure_ratio(gamma)
+    base = 2.0 / (gamma + 1.0)
+    w = base ** (1.0 / (gamma - 1.0))
+    crit = base * w
     choked = p0 * crit >= pa_bar
-    choked_f = p0 * (1.0 + gamma) * crit - pa_bar
     pr = pa_bar / p0
-    mach2 = 2.0 / (gamma - 1.0) * (pr ** (-(gamma - 1.0) / gamma) - 1.0)
-    return jnp.where(choked, choked_f, gamma * pa_bar * jnp.maximum(mach2, 0.0))
+    s = pr ** ((gamma - 1.0) / gamma)
+    mach2 = 2.0 / (gamma - 1.0) * (1.0 / s - 1.0)
+    thrust = jnp.where(choked, p0 * (1.0 + gamma) * crit - pa_bar, gamma * pa_bar * jnp.maximum(mach2, 0.0))
+    unchoked_flux = p0 * (pr / s) * _safe_sqrt(2.0 * gamma / (gamma - 1.0) * (1.0 - s))
+    flux = jnp.where(choked, p0 * jnp.sqrt(gamma * base) * w, unchoked_flux)
+    return thrust, flux
+
+
+def nozzle_thrust_per_area(p0_bar, pa_bar, gamma):
+    """Thrust of an ideal converging nozzle per throat area, bar (:func:`nozzle`)."""
+    return nozzle(p0_bar, pa_bar, gamma)[0]
 
 
 def nozzle_mass_flux(p0_bar, pa_bar, gamma):
-    """``mdot sqrt(R T0) / A`` of an ideal converging nozzle, bar.
-
-    The mass flow at fixed pressures goes as ``1 / sqrt(T0)``: multiply by
-    ``1e5 * A / sqrt(R T0)`` for kg/s. Choked: ``p0 sqrt(gamma) (2 / (gamma +
-    1))^((gamma + 1) / (2 (gamma - 1)))``; unchoked: ``p0 sqrt(2 gamma /
-    (gamma - 1) (pr^(2 / gamma) - pr^((gamma + 1) / gamma)))``, ``pr = pa / p0``.
-    """
-    p0 = jnp.maximum(p0_bar, pa_bar)
-    crit = critical_pressure_ratio(gamma)
-    choked = p0 * crit >= pa_bar
-    choked_flux = p0 * jnp.sqrt(gamma) * (2.0 / (gamma + 1.0)) ** ((gamma + 1.0) / (2.0 * (gamma - 1.0)))
-    pr = pa_bar / p0
-    inner = 2.0 * gamma / (gamma - 1.0) * (pr ** (2.0 / gamma) - pr ** ((gamma + 1.0) / gamma))
-    return jnp.where(choked, choked_flux, p0 * _safe_sqrt(inner))
+    """``mdot sqrt(R T0) / A`` of an ideal converging nozzle, bar (:func:`nozzle`)."""
+    return nozzle(p0_bar, pa_bar, gamma)[1]
 
 
 def ideal_exhaust_velocity_m_s(p0_bar, pa_bar, temperature_k, gamma, gas_constant_j_kg_k):
