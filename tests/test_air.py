@@ -285,3 +285,31 @@ def test_thermal_trial_is_colder_and_shorter(trials):
     # A colder tank holds less pressure for its mass and colder nozzles pass
     # more air per newton: the flight is shorter (docs/air.md quantifies it).
     assert hot["flight_time_s"] < iso["flight_time_s"] - 5.0
+
+
+@pytest.mark.parametrize("thermal", [False, True])
+def test_air_used_has_finite_gradients_in_the_fittable_parameters(thermal):
+    # formation fit estimates bearing_flow_kg_s and exhaust_velocity_m_s: the
+    # air drawn must be differentiable in them, at a full tank, below the set
+    # points (unchoked included) and at ambient.
+    def used(flow, c, p_bar, what):
+        air = default_air(F64, thermal=thermal).replace(bearing_flow_kg_s=flow, exhaust_velocity_m_s=c)
+        s = air_model.initial_air(p_bar, air)
+
+        def body(i, carry):
+            s, total = carry
+            s, step = air_model.substep(s, air, jnp.asarray(1.4), 0.01)
+            return s, total + step.used_kg
+
+        s, total = jax.lax.fori_loop(0, 20, body, (s, 0.0))
+        return total if what == "used" else s.pressure_bar
+
+    air = default_air(F64)
+    for what in ("used", "pressure"):
+        grad = jax.jit(jax.grad(lambda f, c, p: used(f, c, p, what), argnums=(0, 1)))
+        for p_bar in (200.0, 7.0, 1.5, 1.01325):
+            g = grad(air.bearing_flow_kg_s, air.exhaust_velocity_m_s, jnp.asarray(p_bar))
+            assert all(np.isfinite(float(x)) for x in g), (what, p_bar, g)
+        if what == "used":
+            g = grad(air.bearing_flow_kg_s, air.exhaust_velocity_m_s, jnp.asarray(200.0))
+            assert float(g[0]) > 0 and float(g[1]) < 0  # more bearing flow draws more; a faster exhaust less
