@@ -129,7 +129,7 @@ class ThrusterParams:
 
     The nominal layout (``position_m``, ``nozzle_angle_rad``, ``max_thrust_n``) is
     what an allocator knows. The actual hardware departs from it by
-    ``thrust_scale`` and ``misalignment_rad``, and by faults.
+    ``thrust_scale``, ``misalignment_rad`` and ``com_offset_m``, and by faults.
 
     Attributes:
         position_m: ``(N, 2)`` nozzle positions in the body frame, m.
@@ -138,6 +138,10 @@ class ThrusterParams:
         max_thrust_n: ``(N,)`` thrust when open at full supply pressure. Paper: 0.7 N.
         thrust_scale: ``(N,)`` actual / nominal thrust magnitude (1 = nominal).
         misalignment_rad: ``(N,)`` actual minus nominal nozzle angle.
+        com_offset_m: ``(2,)`` body-frame position of the centre of mass relative
+            to the geometric centre the nozzle positions are measured from, m.
+            Default 0: the paper places the thrusters relative to the geometric
+            centre and assumes the centre of mass there (``docs/model.md``).
         stuck_closed: ``(N,)`` bool, the valve never opens.
         stuck_open: ``(N,)`` bool, the valve is always open (wins over stuck_closed).
     """
@@ -147,6 +151,7 @@ class ThrusterParams:
     max_thrust_n: jnp.ndarray
     thrust_scale: jnp.ndarray
     misalignment_rad: jnp.ndarray
+    com_offset_m: jnp.ndarray
     stuck_closed: jnp.ndarray
     stuck_open: jnp.ndarray
 
@@ -285,6 +290,7 @@ def thrusters_from_layout(position_m, nozzle_angle_rad, max_thrust_n=PAPER_MAX_T
         max_thrust_n=jnp.asarray(tmax, dtype),
         thrust_scale=jnp.ones((n,), dtype),
         misalignment_rad=jnp.zeros((n,), dtype),
+        com_offset_m=jnp.zeros((2,), dtype),
         stuck_closed=jnp.zeros((n,), bool),
         stuck_open=jnp.zeros((n,), bool),
     )

@@ -57,11 +57,14 @@ def nominal_wrench_matrix(thrusters: ThrusterParams) -> jnp.ndarray:
 def actual_wrench_matrix(thrusters: ThrusterParams) -> jnp.ndarray:
     """``(3, N)`` wrench per unit *nominal* thrust of the real hardware.
 
-    Includes the misalignment of each nozzle and its thrust-magnitude error, so
-    ``actual_wrench_matrix(t) @ T`` is the wrench that commanded thrusts ``T``
-    really produce at full supply pressure.
+    Includes the misalignment of each nozzle, its thrust-magnitude error and the
+    centre-of-mass offset (torque arms are measured from the real centre of
+    mass, ``position_m - com_offset_m``), so ``actual_wrench_matrix(t) @ T`` is
+    the wrench about the centre of mass that commanded thrusts ``T`` really
+    produce at full supply pressure.
     """
-    a = wrench_matrix(thrusters.position_m, thrusters.nozzle_angle_rad + thrusters.misalignment_rad)
+    arm_m = thrusters.position_m - thrusters.com_offset_m[..., None, :]
+    a = wrench_matrix(arm_m, thrusters.nozzle_angle_rad + thrusters.misalignment_rad)
     return a * thrusters.thrust_scale[..., None, :]
 
 
