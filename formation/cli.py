@@ -24,7 +24,7 @@ import traceback
 import warnings
 
 #: Subcommand modules, in the order ``formation --help`` lists them.
-COMMANDS: tuple[str, ...] = ("run", "sweep", "report", "view", "trial", "openloop")
+COMMANDS: tuple[str, ...] = ("run", "sweep", "report", "view", "trial", "openloop", "fit")
 
 #: Exit statuses (``docs/cli.md``).
 EXIT_OK, EXIT_MISSION_FAILED, EXIT_USER_ERROR, EXIT_INTERNAL_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
