@@ -132,7 +132,7 @@ def read_log(path: str | Path) -> FlightLog:
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         i = int(bad[0]) + 1
-        raise LogError(f"{path}: column 't_s', row {i + 1}: {t[i]!r} is not after the previous time {t[i - 1]!r}")
+        raise LogError(f"{path}: column 't_s', row {i + 1}: {float(t[i])!r} is not after the previous time {float(t[i - 1])!r}")
     pose = {}
     for key, options in POSE_COLUMNS.items():
         found = [(n, f) for n, f in options if n in cols]
@@ -153,11 +153,11 @@ def read_log(path: str | Path) -> FlightLog:
     out = np.argwhere((valves < 0) | (valves > 1))
     if out.size:
         i, k = out[0]
-        raise LogError(f"{path}: column 'valve_{k + 1}', row {i + 1}: {valves[i, k]!r} is outside [0, 1]")
+        raise LogError(f"{path}: column 'valve_{k + 1}', row {i + 1}: {float(valves[i, k])!r} is outside [0, 1]")
     pressure = _numbers(path, "pressure_bar", cols["pressure_bar"]) if "pressure_bar" in cols else None
     if pressure is not None and np.any(pressure < 0):
         i = int(np.flatnonzero(pressure < 0)[0])
-        raise LogError(f"{path}: column 'pressure_bar', row {i + 1}: {pressure[i]!r} is negative")
+        raise LogError(f"{path}: column 'pressure_bar', row {i + 1}: {float(pressure[i])!r} is negative")
     known = {"t_s", *OPTIONAL_COLUMNS, *(n for _, n in valve_cols), *(n for o in POSE_COLUMNS.values() for n, _ in o)}
     unknown = [c for c in cols if c not in known]
     if unknown:

@@ -86,35 +86,35 @@ class FitResult:
     n_segments: int
 
 
-def _residual_fn(names, noise: model.NoiseModel, priors: tuple[Prior, ...]):
+def _residual_fn(names, noise: model.NoiseModel, prior_names: tuple[str, ...]):
     def residual(y, args):
-        base, seg, guess = args
+        base, seg, guess, prior_mean, prior_std = args
         values = {n: get(base, n) + lookup(n).typical * u for n, u in zip(names, y[0])}
         params = set_many(base, values)
         states0 = guess + jnp.asarray(STATE_TYPICAL, guess.dtype) * y[1]
         r = model.pose_residual(model.predict_all(params, states0, seg), seg, noise.position_std_m, noise.yaw_std_rad)
-        parts = [r.ravel()] + [((values[p.name] - p.mean) / p.std).ravel() for p in priors]
+        parts = [r.ravel()] + [((values[n] - m) / sd).ravel() for n, m, sd in zip(prior_names, prior_mean, prior_std)]
         return jnp.concatenate(parts)
 
     return residual
 
 
-@functools.partial(jax.jit, static_argnames=("names", "noise", "priors", "max_steps", "rtol"))
-def _solve(y0, base, seg, guess, *, names, noise, priors, max_steps, rtol):
-    fn = _residual_fn(names, noise, priors)
-    sol = optx.least_squares(
-        fn, optx.LevenbergMarquardt(rtol=rtol, atol=rtol), y0, args=(base, seg, guess), max_steps=max_steps, throw=False
-    )
+# Compiled once per parameter set, noise model and segment shape; the data,
+# the starting point and the priors' values are arguments.
+@functools.partial(jax.jit, static_argnames=("names", "noise", "prior_names", "max_steps", "rtol"))
+def _solve(y0, args, *, names, noise, prior_names, max_steps, rtol):
+    fn = _residual_fn(names, noise, prior_names)
+    sol = optx.least_squares(fn, optx.LevenbergMarquardt(rtol=rtol, atol=rtol), y0, args=args, max_steps=max_steps, throw=False)
     flat, unravel = ravel_pytree(sol.value)
-    jac = jax.jacfwd(lambda f: fn(unravel(f), (base, seg, guess)))(flat)
-    return sol.value, fn(sol.value, (base, seg, guess)), jac, sol.stats["num_steps"], sol.result == optx.RESULTS.successful
+    jac = jax.jacfwd(lambda f: fn(unravel(f), args))(flat)
+    return sol.value, fn(sol.value, args), jac, sol.stats["num_steps"], sol.result == optx.RESULTS.successful
 
 
-@functools.partial(jax.jit, static_argnames=("names", "noise", "priors"))
-def _jacobian(y0, base, seg, guess, *, names, noise, priors):
-    fn = _residual_fn(names, noise, priors)
+@functools.partial(jax.jit, static_argnames=("names", "noise", "prior_names"))
+def _jacobian(y0, args, *, names, noise, prior_names):
+    fn = _residual_fn(names, noise, prior_names)
     flat, unravel = ravel_pytree(y0)
-    return jax.jacfwd(lambda f: fn(unravel(f), (base, seg, guess)))(flat)
+    return jax.jacfwd(lambda f: fn(unravel(f), args))(flat)
 
 
 def _labels(names, base: SliderParams) -> list[str]:
@@ -190,12 +190,14 @@ def fit(
     guess = model.initial_guess(seg)
     # Unknowns: (fitted parameters in normalised units, in order; initial states).
     y0 = (tuple(jnp.zeros_like(get(base, n)) for n in names), jnp.zeros_like(guess))
-    statics = dict(names=names, noise=noise, priors=tuple(priors))
+    statics = dict(names=names, noise=noise, prior_names=tuple(p.name for p in priors))
+    dtype = base.dtype
+    args = (base, seg, guess, tuple(jnp.asarray(p.mean, dtype) for p in priors), tuple(jnp.asarray(p.std, dtype) for p in priors))
     labels = _labels(names, base)
     n_phys = len(labels)
-    _check_identifiable(np.asarray(_jacobian(y0, base, seg, guess, **statics), np.float64), n_phys, labels)
+    _check_identifiable(np.asarray(_jacobian(y0, args, **statics), np.float64), n_phys, labels)
 
-    y, r, jac, steps, ok = _solve(y0, base, seg, guess, max_steps=max_steps, rtol=rtol, **statics)
+    y, r, jac, steps, ok = _solve(y0, args, max_steps=max_steps, rtol=rtol, **statics)
     r, jac = np.asarray(r, np.float64), np.asarray(jac, np.float64)
     n_obs = int(np.asarray(seg.mask).sum()) * 3 + sum(int(np.size(get(base, p.name))) for p in priors)
     dof = max(n_obs - jac.shape[1], 1)
