@@ -48,6 +48,7 @@ nav:
       - Open-loop study: openloop.md
       - Allocation: allocation.md
       - World: world.md
+      - Gradients and fitting: fit.md
   - Using it:
       - Scenarios: scenarios.md
       - Policies: policies.md
