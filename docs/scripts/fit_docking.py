@@ -34,7 +34,9 @@ DOCK = jnp.array([3.0, 2.5, jnp.pi / 2])  # pose at the dock, at rest
 POSE_TOL = jnp.array([0.01, 0.01, 0.02])
 RATE_TOL = jnp.array([0.01, 0.01, 0.01])
 THRUST_WEIGHT = 0.3
-SPEED_SCALE = jnp.array([0.3, 0.3, 0.3])  # m/s, m/s, rad/s
+SPEED_SCALE = jnp.array([0.15, 0.15, 0.15])  # m/s, m/s, rad/s
+RADIUS_M = 0.175  # the paper's slider
+EDGE_CLEARANCE_M = 0.3  # keep the disc this far from every bumper
 SUBSTEPS = 50
 
 
@@ -66,11 +68,15 @@ def commands_of(logits):
 def residual(logits, _):
     final, path = fly(SMOOTH, commands_of(logits))
     dpose = final[:3] - DOCK
-    # The velocities at every control step over SPEED_SCALE: no overshoot, and
-    # a path that stays clear of the table's edges (a bumper would be a contact).
+    # The velocities at every control step over SPEED_SCALE (no overshoot), and
+    # a clearance from the bumpers at every substep: a bounce is a contact,
+    # where gradients stop being those of a smooth flight (docs/model.md), and
+    # left free the optimiser uses the bumper as a brake.
     speeds = path[SUBSTEPS::SUBSTEPS, 3:] / SPEED_SCALE
+    room = jnp.minimum(path[:, :2] - RADIUS_M, 4.0 - RADIUS_M - path[:, :2])
+    clearance = jax.nn.relu(EDGE_CLEARANCE_M - room) / POSE_TOL[0]
     return jnp.concatenate(
-        [dpose / POSE_TOL, final[3:] / RATE_TOL, speeds.ravel(), jnp.sqrt(THRUST_WEIGHT) * commands_of(logits).ravel()]
+        [dpose / POSE_TOL, final[3:] / RATE_TOL, speeds.ravel(), clearance.ravel(), jnp.sqrt(THRUST_WEIGHT) * commands_of(logits).ravel()]
     )
 
 

@@ -16,12 +16,13 @@ def add_parser(sub) -> None:
     p = sub.add_parser("fit", help="estimate mass, inertia, thrust scales... from a flight log (docs/fit.md)")
     p.add_argument("log", metavar="LOG", nargs="?", help="flight log, .csv or .parquet (layout: docs/fit.md)")
     p.add_argument("--fit", default=DEFAULT_FIT, help=f"comma-separated parameters to estimate (default {DEFAULT_FIT}; known: "
-                   "mass, inertia, com_offset, thrust_scale, misalignment)")  # fmt: skip
+                   "mass, inertia, com_offset, thrust_scale, misalignment, bearing_flow, exhaust_velocity)")  # fmt: skip
     p.add_argument("--prior", action="append", default=[], metavar="NAME=MEAN:STD",
                    help="Gaussian prior on a fitted parameter, e.g. mass=4.436:0.002 (a weighed mass); repeatable")  # fmt: skip
     p.add_argument("--horizon-s", type=float, default=4.0, help="length of each prediction segment, s (default 4)")
     p.add_argument("--position-std-m", type=float, default=0.005, help="position noise the residuals are weighted by (default 0.005)")
     p.add_argument("--yaw-std-rad", type=float, default=0.01, help="yaw noise the residuals are weighted by (default 0.01)")
+    p.add_argument("--pressure-std-bar", type=float, default=1.0, help="tank-pressure noise, for fitting air parameters (default 1)")
     p.add_argument("--scenario", default="goto_v1", help="template scenario the fitted slider is written into (default goto_v1)")
     p.add_argument("--agent", action="append", default=None, help="agent of the template that gets the fit (default: all); repeatable")
     p.add_argument("--out", default=None, metavar="OUT.toml", help="write the scenario with the fitted slider here")
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     from formation.fit.model import NoiseModel
     from formation.params import default_params
 
-    for name in ("horizon_s", "position_std_m", "yaw_std_rad", "duration_s"):
+    for name in ("horizon_s", "position_std_m", "yaw_std_rad", "pressure_std_bar", "duration_s"):
         _positive(name.replace("_", "-"), getattr(args, name))
     base = default_params(jnp.float64)
     if args.synthesize:
@@ -75,10 +76,10 @@ def run(args: argparse.Namespace) -> int:
         steps = int(round(args.duration_s / base.timing.control_dt_s))
         truth = synthetic.perturbed(base, seed=args.seed)
         commands = synthetic.identification(base, steps, seed=args.seed)
-        std = (args.position_std_m, args.yaw_std_rad) if args.noise else (0.0, 0.0)
-        log = synthetic.synthesize(truth, commands, position_std_m=std[0], yaw_std_rad=std[1], seed=args.seed)
+        std = (args.position_std_m, args.yaw_std_rad, args.pressure_std_bar) if args.noise else (0.0, 0.0, 0.0)
+        log = synthetic.synthesize(truth, commands, position_std_m=std[0], yaw_std_rad=std[1], pressure_std_bar=std[2], seed=args.seed)
         path = write_log(log, args.synthesize)
-        print(f"wrote {path}: {log.n_samples} samples over {log.t_s[-1]:.1f} s, noise {std[0]} m / {std[1]} rad")
+        print(f"wrote {path}: {log.n_samples} samples over {log.t_s[-1]:.1f} s, noise {std[0]} m / {std[1]} rad / {std[2]} bar")
         print(f"hardware flown (seed {args.seed}): mass {float(truth.platform.mass_kg):.5g} kg, "
               f"inertia {float(truth.platform.inertia_kg_m2):.5g} kg m^2")  # fmt: skip
         print("thrust_scale " + " ".join(f"{v:.4f}" for v in np.asarray(truth.thrusters.thrust_scale)))
@@ -96,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
         base,
         names,
         horizon=max(2, int(round(args.horizon_s / dt))),
-        noise=NoiseModel(args.position_std_m, args.yaw_std_rad),
+        noise=NoiseModel(args.position_std_m, args.yaw_std_rad, args.pressure_std_bar),
         priors=_priors(args.prior),
     )
     print(f"{log.source}: {log.n_samples} samples over {log.t_s[-1] - log.t_s[0]:.1f} s, {log.n_thrusters} valves")

@@ -12,7 +12,8 @@ Promises:
 
 The layout, one row per motion-capture sample (``docs/fit.md`` for the frames):
 ``t_s``; ``x_m``, ``y_m`` (or ``x_mm``, ``y_mm``); ``yaw_rad`` (or
-``yaw_deg``); ``valve_1`` .. ``valve_N``; optionally ``pressure_bar``.
+``yaw_deg``); ``valve_1`` .. ``valve_N``; optionally ``pressure_bar``
+(empty in rows without a pressure sample).
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ class FlightLog:
         valves: ``(T, N)`` in ``[0, 1]``: the fraction of ``[t_i, t_{i+1})``
             that valve ``k`` was open (0/1 for sampled valve states). The last
             row's valves are not used.
-        pressure_bar: ``(T,)`` tank pressure, bar, or None.
+        pressure_bar: ``(T,)`` tank pressure, bar, NaN in rows without a
+            pressure sample (the sensor may be slower than motion capture), or None.
         source: the file it came from (for messages).
     """
 
@@ -99,9 +101,12 @@ def _read_columns(path: Path) -> dict[str, list]:
     return {name: table.column(name).to_pylist() for name in table.column_names}
 
 
-def _numbers(path: Path, name: str, raw: list) -> np.ndarray:
+def _numbers(path: Path, name: str, raw: list, *, gaps: bool = False) -> np.ndarray:
     out = np.empty(len(raw), np.float64)
     for i, v in enumerate(raw):
+        if gaps and (v is None or (isinstance(v, str) and not v.strip()) or (isinstance(v, float) and math.isnan(v))):
+            out[i] = math.nan  # no sample of this sensor in this row
+            continue
         try:
             out[i] = float(v)
         except (TypeError, ValueError):
@@ -154,7 +159,9 @@ def read_log(path: str | Path) -> FlightLog:
     if out.size:
         i, k = out[0]
         raise LogError(f"{path}: column 'valve_{k + 1}', row {i + 1}: {float(valves[i, k])!r} is outside [0, 1]")
-    pressure = _numbers(path, "pressure_bar", cols["pressure_bar"]) if "pressure_bar" in cols else None
+    pressure = _numbers(path, "pressure_bar", cols["pressure_bar"], gaps=True) if "pressure_bar" in cols else None
+    if pressure is not None and not np.any(np.isfinite(pressure)):
+        raise LogError(f"{path}: column 'pressure_bar' has no values (leave the column out instead)")
     if pressure is not None and np.any(pressure < 0):
         i = int(np.flatnonzero(pressure < 0)[0])
         raise LogError(f"{path}: column 'pressure_bar', row {i + 1}: {float(pressure[i])!r} is negative")
@@ -197,7 +204,7 @@ def write_log(log: FlightLog, path: str | Path) -> Path:
             w = csv.writer(f)
             w.writerow(names)
             for i in range(log.n_samples):
-                w.writerow([repr(float(cols[n][i])) for n in names])
+                w.writerow(["" if math.isnan(cols[n][i]) else repr(float(cols[n][i])) for n in names])
     else:
         import pyarrow as pa
         import pyarrow.parquet as pq

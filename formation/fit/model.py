@@ -13,6 +13,8 @@ Promises:
   geometric centre and the heading. It is differentiable in every parameter
   and in the initial state; with 0/1 valves sampled at the substep it is the
   slider's substep exactly (``tests/fit``).
+* :func:`predict_pressure` predicts the logged tank pressure over the whole
+  log from the initial tank mass (the air parameters are seen only there).
 * Grounding, edges and contacts are not modelled here: a log to fit is a
   free flight (``docs/fit.md``).
 """
@@ -86,7 +88,7 @@ def segments(log: FlightLog, horizon: int, params: SliderParams) -> Segments:
     if log.pressure_bar is None:
         supply = np.ones(t_count)
     else:
-        supply = np.asarray(air_model.thrust_supply_factor(jnp.asarray(log.pressure_bar[:t_count]), params.air), np.float64)
+        supply = np.asarray(air_model.thrust_supply_factor(jnp.asarray(filled_pressure(log)[:t_count]), params.air), np.float64)
     pose = np.concatenate([log.position_m, log.yaw_rad[:, None]], axis=1)[:t_count]
     valves = log.valves[:t_count]
 
@@ -175,6 +177,63 @@ def initial_guess(seg: Segments, fit_samples: int = 20) -> jnp.ndarray:
     return jnp.asarray(out, seg.pose.dtype)
 
 
+@pytree_dataclass
+class AirTrack:
+    """The whole log's air data, for the tank-pressure residual.
+
+    Attributes:
+        valves: ``(T, N)`` valve fractions of each interval.
+        dt_s: ``(T,)`` interval lengths, s (0 after the last sample).
+        pressure_bar: ``(T,)`` logged tank pressure (0 where not sampled).
+        filled_bar: ``(T,)`` the same, interpolated over the gaps.
+        sampled: ``(T,)`` 1 where the row has a pressure sample.
+        supply: ``(T,)`` thrust supply factor from it.
+    """
+
+    valves: jnp.ndarray
+    dt_s: jnp.ndarray
+    pressure_bar: jnp.ndarray
+    filled_bar: jnp.ndarray
+    sampled: jnp.ndarray
+    supply: jnp.ndarray
+
+
+def filled_pressure(log: FlightLog) -> np.ndarray:
+    """``(T,)`` the logged tank pressure, linearly interpolated over rows
+    without a sample (for the supply factor and the bearings' flow)."""
+    p = log.pressure_bar
+    ok = np.isfinite(p)
+    return np.interp(log.t_s, log.t_s[ok], p[ok])
+
+
+def air_track(log: FlightLog, params: SliderParams) -> AirTrack:
+    """The log's air data (``ValueError`` if it has no ``pressure_bar`` column)."""
+    if log.pressure_bar is None:
+        raise ValueError(f"{log.source}: no 'pressure_bar' column; the air parameters are seen only through the tank pressure")
+    dtype = params.dtype
+    filled = jnp.asarray(filled_pressure(log), dtype)
+    return AirTrack(
+        valves=jnp.asarray(log.valves, dtype),
+        dt_s=jnp.asarray(np.append(np.diff(log.t_s), 0.0), dtype),
+        pressure_bar=jnp.asarray(np.nan_to_num(log.pressure_bar), dtype),
+        filled_bar=filled,
+        sampled=jnp.asarray(np.isfinite(log.pressure_bar), dtype),
+        supply=air_model.thrust_supply_factor(filled, params.air),
+    )
+
+
+def predict_pressure(params: SliderParams, tank_mass0_kg: jnp.ndarray, track: AirTrack) -> jnp.ndarray:
+    """``(T,)`` tank pressure predicted from the initial tank mass by the air
+    bookkeeping of ``formation.air`` (isothermal tank): each interval draws the
+    bearings' flow (at the logged pressure) and ``thrust / exhaust_velocity``
+    of the thrust the valves delivered."""
+    th, air = params.thrusters, params.air
+    thrust = (track.valves * th.max_thrust_n * th.thrust_scale).sum(axis=-1) * track.supply
+    used = (air_model.bearing_flow_kg_s(track.filled_bar, air) + thrust / air.exhaust_velocity_m_s) * track.dt_s
+    mass = tank_mass0_kg - jnp.concatenate([jnp.zeros((1,), used.dtype), jnp.cumsum(used)[:-1]])
+    return air_model.pressure_from_mass(mass, air)
+
+
 @dataclasses.dataclass(frozen=True)
 class NoiseModel:
     """Measurement noise the residuals are weighted by (``docs/fit.md``).
@@ -183,7 +242,10 @@ class NoiseModel:
         position_std_m: of each position coordinate. DESIGN: 5 mm (the
             sensing default, ``docs/world.md``).
         yaw_std_rad: of the heading. DESIGN: 0.01 rad.
+        pressure_std_bar: of the tank pressure (used when air parameters are
+            fitted). DESIGN: 1 bar (the sensing default).
     """
 
     position_std_m: float = 0.005
     yaw_std_rad: float = 0.01
+    pressure_std_bar: float = 1.0

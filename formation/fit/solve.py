@@ -7,7 +7,9 @@ Promises:
   without continuity constraints: each segment is a short-horizon prediction,
   so an error in one segment's start never propagates), by Levenberg-Marquardt
   (``optimistix``) on the measurement-weighted pose residuals of
-  :mod:`formation.fit.model`, plus optional Gaussian priors.
+  :mod:`formation.fit.model`, plus optional Gaussian priors; when air
+  parameters are fitted, plus the tank-pressure residuals of the whole log
+  (with one free initial tank mass).
 * The uncertainties are the Gauss-Newton covariance ``s^2 (J'J)^-1`` at the
   solution, ``s^2`` the residual variance (RSS over degrees of freedom), marginal
   over the segments' initial states.
@@ -28,6 +30,7 @@ import numpy as np
 import optimistix as optx
 from jax.flatten_util import ravel_pytree
 
+from formation import air as air_model
 from formation.fit import model
 from formation.fit.log import FlightLog
 from formation.fit.parameters import get, lookup, set_many
@@ -39,6 +42,8 @@ STATE_TYPICAL = (0.005, 0.005, 0.01, 0.01, 0.01, 0.01)
 #: ``J'J`` (normalised to unit diagonal) with a smaller eigenvalue ratio is singular.
 SINGULAR_RATIO = 1e-10
 DEFAULT_HORIZON_S = 4.0
+#: Solver step of the initial tank mass, kg (about 1 bar in the paper's 1.2 L tank).
+TANK_MASS_TYPICAL_KG = 1.4e-3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,12 +93,18 @@ class FitResult:
 
 def _residual_fn(names, noise: model.NoiseModel, prior_names: tuple[str, ...]):
     def residual(y, args):
-        base, seg, guess, prior_mean, prior_std = args
+        base, seg, guess, prior_mean, prior_std, track, mass0_kg = args
         values = {n: get(base, n) + lookup(n).typical * u for n, u in zip(names, y[0])}
         params = set_many(base, values)
         states0 = guess + jnp.asarray(STATE_TYPICAL, guess.dtype) * y[1]
         r = model.pose_residual(model.predict_all(params, states0, seg), seg, noise.position_std_m, noise.yaw_std_rad)
         parts = [r.ravel()] + [((values[n] - m) / sd).ravel() for n, m, sd in zip(prior_names, prior_mean, prior_std)]
+        if track is not None:
+            # One initial tank mass for the whole log (the air is not reset
+            # between segments): the third unknown.
+            m0 = mass0_kg + TANK_MASS_TYPICAL_KG * y[2]
+            dp = (model.predict_pressure(params, m0, track) - track.pressure_bar) / noise.pressure_std_bar
+            parts.append(dp * track.sampled)
         return jnp.concatenate(parts)
 
     return residual
@@ -174,10 +185,9 @@ def fit(
     names = tuple(dict.fromkeys(names))
     if not names:
         raise ValueError("nothing to fit: name at least one parameter")
-    for n in names:
-        p = lookup(n)
-        if p.needs_pressure:
-            raise ValueError(f"--fit {n}: seen only through the air use; fitting the tank pressure is not built (docs/fit.md)")
+    air_names = [n for n in names if lookup(n).needs_pressure]
+    if air_names and log.pressure_bar is None:
+        raise ValueError(f"--fit {air_names[0]}: seen only through the air use, and {log.source} has no 'pressure_bar' column")
     for pr in priors:
         if pr.name not in names:
             raise ValueError(f"--prior {pr.name}: not among the fitted parameters ({', '.join(names)})")
@@ -188,11 +198,14 @@ def fit(
     horizon = min(horizon, log.n_samples)
     seg = model.segments(log, horizon, base)
     guess = model.initial_guess(seg)
-    # Unknowns: (fitted parameters in normalised units, in order; initial states).
-    y0 = (tuple(jnp.zeros_like(get(base, n)) for n in names), jnp.zeros_like(guess))
+    # Unknowns: (fitted parameters in normalised units, in order; initial states;
+    # the initial tank mass when air parameters are fitted).
+    y0 = (tuple(jnp.zeros_like(get(base, n)) for n in names), jnp.zeros_like(guess), jnp.zeros((), guess.dtype) if air_names else ())
     statics = dict(names=names, noise=noise, prior_names=tuple(p.name for p in priors))
     dtype = base.dtype
-    args = (base, seg, guess, tuple(jnp.asarray(p.mean, dtype) for p in priors), tuple(jnp.asarray(p.std, dtype) for p in priors))
+    track = model.air_track(log, base) if air_names else None
+    mass0 = air_model.mass_from_pressure(jnp.asarray(model.filled_pressure(log)[0], dtype), base.air) if air_names else jnp.zeros((), dtype)
+    args = (base, seg, guess, tuple(jnp.asarray(p.mean, dtype) for p in priors), tuple(jnp.asarray(p.std, dtype) for p in priors), track, mass0)
     labels = _labels(names, base)
     n_phys = len(labels)
     _check_identifiable(np.asarray(_jacobian(y0, args, **statics), np.float64), n_phys, labels)
@@ -200,6 +213,7 @@ def fit(
     y, r, jac, steps, ok = _solve(y0, args, max_steps=max_steps, rtol=rtol, **statics)
     r, jac = np.asarray(r, np.float64), np.asarray(jac, np.float64)
     n_obs = int(np.asarray(seg.mask).sum()) * 3 + sum(int(np.size(get(base, p.name))) for p in priors)
+    n_obs += int(np.isfinite(log.pressure_bar).sum()) if air_names else 0
     dof = max(n_obs - jac.shape[1], 1)
     s2 = float(r @ r / dof)
     cov = s2 * np.linalg.pinv(jac.T @ jac)

@@ -6,7 +6,8 @@ Promises:
   (PWM, the real valve pattern, hardware errors, air) with per-substep traces,
   and returns the :class:`~formation.fit.log.FlightLog` motion capture would
   have recorded: the geometric centre and heading at every substep, with
-  optional Gaussian measurement noise, the valve states, the tank pressure.
+  optional Gaussian measurement noise, the valve states, the tank pressure
+  at every control step (2 Hz; empty in the rows between).
 * A gentle centring feedback (on by default) keeps long flights on the table.
 * :func:`identification` (the default manoeuvre) interleaves excitation
   and spin-ups; :func:`excitation` is a manoeuvre that excites every thruster and stays near
@@ -146,6 +147,7 @@ def synthesize(
     *,
     position_std_m: float = 0.0,
     yaw_std_rad: float = 0.0,
+    pressure_std_bar: float = 0.0,
     thrust_noise_std: float = 0.0,
     seed: int = 0,
     start_state=START_STATE,
@@ -158,6 +160,7 @@ def synthesize(
         truth: the slider's actual parameters (one, unbatched).
         commands: ``(C, N)`` magnitude commands per control step, N.
         position_std_m, yaw_std_rad: Gaussian measurement noise of the pose.
+        pressure_std_bar: Gaussian noise of the logged tank pressure.
         thrust_noise_std: the world's per-firing thrust noise (process noise
             the log does not see; 0 by default).
         seed: of the measurement and thrust noise.
@@ -190,11 +193,14 @@ def synthesize(
     obs = np.asarray(jax.vmap(lambda s: observe(s, truth))(states), np.float64)
     valves = np.asarray(valves, np.float64).reshape(-1, truth.thrusters.count)
     valves = np.concatenate([valves, np.zeros((1, valves.shape[1]))], axis=0)
-    # The tank pressure at the start of each control step, held over its substeps.
+    # The tank pressure as a 2 Hz sensor would log it: at the start of every
+    # control step (where the world reports the tank), empty in the rows between.
     p_steps = np.asarray(jax.vmap(lambda a: tank_pressure_bar(a, truth.air))(jax.tree.map(lambda x: x[:, 0], air)), np.float64)
-    p = np.append(np.repeat(np.concatenate([[start_pressure_bar], p_steps[:-1]]), s_count), p_steps[-1])
-    rng = np.random.default_rng(seed)
     t = np.arange(obs.shape[0]) * truth.timing.substep_dt_s
+    p = np.full(t.size, np.nan)
+    p[::s_count] = np.concatenate([[start_pressure_bar], p_steps])
+    p[::s_count] += pressure_std_bar * np.random.default_rng(seed + 1).standard_normal(p[::s_count].size)
+    rng = np.random.default_rng(seed)
     pos = obs[:, :2] + position_std_m * rng.standard_normal((obs.shape[0], 2))
     yaw = obs[:, 2] + yaw_std_rad * rng.standard_normal(obs.shape[0])
     return FlightLog(t_s=t, position_m=pos, yaw_rad=yaw, valves=valves, pressure_bar=p, source="<synthetic>")

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from formation.cli import main
-from formation.fit import Prior, fit, get, read_log, write_log
+from formation.fit import Prior, fit, get, read_log, set_many, write_log
 from formation.fit import model, synthetic
 from formation.params import default_params
 from formation.scenario import load
@@ -90,6 +90,17 @@ def test_mass_and_inertia_with_calibrated_thrusters(noisy_log):
         assert abs(float(z)) < COVER_SIGMAS, (n, z)
 
 
+def test_air_parameters_from_the_tank_pressure(clean_log):
+    # Everything else known; the 2 Hz pressure samples determine the bearings'
+    # flow and the exhaust velocity (a different hardware flight: both off nominal).
+    truth = set_many(TRUTH, {"bearing_flow": 1.1 * float(BASE.air.bearing_flow_kg_s), "exhaust_velocity": 0.95 * float(BASE.air.exhaust_velocity_m_s)})
+    log = synthetic.synthesize(truth, COMMANDS, seed=1)
+    result = fit(log, truth.replace(air=BASE.air), ("bearing_flow", "exhaust_velocity"))
+    for n in result.names:
+        rel = result.estimate[n] / float(get(truth, n)) - 1
+        assert abs(float(rel)) < CLEAN_REL_TOL, (n, rel)
+
+
 def test_scale_degeneracy_is_refused(clean_log):
     # Mass, inertia and every thrust scale enter the kinematics as ratios only.
     with pytest.raises(ValueError, match="cannot determine .*mass"):
@@ -115,5 +126,7 @@ def test_read_back_is_exact(tmp_path, noisy_log):
         back = read_log(write_log(noisy_log, tmp_path / f"log{suffix}"))
         np.testing.assert_array_equal(back.position_m, noisy_log.position_m)
         np.testing.assert_array_equal(back.valves, noisy_log.valves)
+        # The 2 Hz pressure samples, empty between them.
+        np.testing.assert_array_equal(back.pressure_bar, noisy_log.pressure_bar)
         # Written wrapped to (-pi, pi] as motion capture exports it, unwrapped on reading.
         np.testing.assert_allclose(back.yaw_rad, noisy_log.yaw_rad, atol=1e-12)
