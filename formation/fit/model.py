@@ -224,12 +224,14 @@ def air_track(log: FlightLog, params: SliderParams) -> AirTrack:
 
 def predict_pressure(params: SliderParams, tank_mass0_kg: jnp.ndarray, track: AirTrack) -> jnp.ndarray:
     """``(T,)`` tank pressure predicted from the initial tank mass by the air
-    bookkeeping of ``formation.air`` (isothermal tank): each interval draws the
-    bearings' flow (at the logged pressure) and ``thrust / exhaust_velocity``
-    of the thrust the valves delivered."""
+    bookkeeping of ``formation.air`` (isothermal tank, the default): each
+    interval draws the bearings' flow and the nozzles' flow per newton of
+    full-supply thrust (``1 / exhaust_velocity`` at the set point) times the
+    full-supply thrust its valves opened, both at the logged pressure."""
     th, air = params.thrusters, params.air
-    thrust = (track.valves * th.max_thrust_n * th.thrust_scale).sum(axis=-1) * track.supply
-    used = (air_model.bearing_flow_kg_s(track.filled_bar, air) + thrust / air.exhaust_velocity_m_s) * track.dt_s
+    thrust_full = (track.valves * th.max_thrust_n * th.thrust_scale).sum(axis=-1)
+    per_newton = jax.vmap(lambda p: air_model.thruster_flow_per_newton(air_model.initial_air(p, air), air))(track.filled_bar)
+    used = (air_model.bearing_flow_kg_s(track.filled_bar, air) + thrust_full * per_newton) * track.dt_s
     mass = tank_mass0_kg - jnp.concatenate([jnp.zeros((1,), used.dtype), jnp.cumsum(used)[:-1]])
     return air_model.pressure_from_mass(mass, air)
 

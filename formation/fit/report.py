@@ -17,12 +17,16 @@ from __future__ import annotations
 
 import math
 import re
+import tomllib
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
 from formation.fit.parameters import get, lookup
 from formation.fit.solve import FitResult
+from formation.scenario import load
+from formation.scenario.loader import resolve
 
 #: Fitted parameter -> (agent field of a scenario file, factor from SI to the file's unit).
 SCENARIO_FIELDS = {
@@ -108,13 +112,6 @@ def write_scenario(result: FitResult, template: str | Path, path: str | Path, *,
         ValueError: an agent name the template does not have, or a result
             the loader rejects (checked by loading what was written).
     """
-    import tomllib
-
-    import tomli_w
-
-    from formation.scenario import load
-    from formation.scenario.loader import resolve
-
     src = resolve(template)
     raw = tomllib.loads(src.read_text(encoding="utf-8"))
     names = [a["name"] for a in raw.get("agents", [])]

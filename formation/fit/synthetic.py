@@ -29,7 +29,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from formation.air import tank_pressure_bar
+from formation.allocation import allocate
 from formation.fit.log import FlightLog
+from formation.fit.model import observe
 from formation.params import SliderParams
 from formation.thrusters import MOTION_NAMES, directed_motion_command, nominal_wrench_matrix
 from formation.world import default_world_params, initial_world_state, step
@@ -120,8 +123,6 @@ CENTRING_GAINS = (0.3, 1.5, 0.5)
 
 @functools.partial(jax.jit, static_argnames=("gains",))
 def _fly(wp, ws, commands, keys, centre, gains):
-    from formation.allocation import allocate
-
     kp, kd, kr = gains
     th = jax.tree.map(lambda x: x[0], wp.slider.thrusters)
 
@@ -176,9 +177,6 @@ def synthesize(
     Raises:
         ValueError: the flight touched a table edge (not a free flight).
     """
-    from formation.air import tank_pressure_bar
-    from formation.fit.model import observe
-
     dtype = truth.dtype
     commands = jnp.asarray(commands, dtype)
     wp = default_world_params(1, dtype, slider=truth, trace_substeps=True, thrust_noise_std=thrust_noise_std)

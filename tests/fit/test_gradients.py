@@ -47,7 +47,7 @@ def _base():
 def _start_pressure(params):
     # Between the bearing and thruster set points: thrust follows the supply,
     # so the air parameters reach the pose as well as the tank.
-    return params.air.thruster_set_bar - 0.1
+    return params.air.ambient_pressure_bar + params.air.thruster_set_bar_gauge - 0.1  # absolute
 
 
 def slider_loss(values):
