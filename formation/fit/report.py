@@ -8,9 +8,10 @@ Promises:
 * :func:`write_scenario` writes the fitted slider into a scenario file that
   ``formation run`` and ``formation sweep`` take: a copy of a template
   scenario whose agents get the fitted ``mass_kg``, ``inertia_kg_m2``,
-  ``thrust_scale`` and ``misalignment_deg`` (the scenario fields of
-  ``docs/scenarios.md``). A fitted parameter the scenario format has no field
-  for (``com_offset``) is written as a comment and reported.
+  ``thrust_scale``, ``misalignment_deg`` and ``com_offset_mm`` (the scenario
+  fields of ``docs/scenarios.md``). A fitted parameter the scenario format has
+  no field for (``bearing_flow``, ``exhaust_velocity``) is written as a
+  comment and reported.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ SCENARIO_FIELDS = {
     "inertia": ("inertia_kg_m2", 1.0),
     "thrust_scale": ("thrust_scale", 1.0),
     "misalignment": ("misalignment_deg", 180.0 / math.pi),
+    "com_offset": ("com_offset_mm", 1000.0),
 }
 
 

@@ -91,6 +91,7 @@ def dispersed_fields(scenario: Scenario) -> tuple[tuple[str, Dist], ...]:
         out += [(f"{p}.mass_kg", a.mass_kg), (f"{p}.inertia_kg_m2", a.inertia_kg_m2)]
         out += [(f"{p}.thrust_scale[{k}]", d) for k, d in enumerate(a.thrust_scale)]
         out += [(f"{p}.misalignment_deg[{k}]", d) for k, d in enumerate(a.misalignment_deg)]
+        out += [(f"{p}.com_offset_mm[{k}]", a.com_offset_mm[k]) for k in range(2)]
     return tuple(out)
 
 
@@ -117,6 +118,7 @@ def slider_params(scenario: Scenario, values: dict, dtype) -> SliderParams:
         th = th.replace(
             thrust_scale=jnp.stack([values[f"{p}.thrust_scale[{k}]"] for k in range(N_THRUSTERS)]),
             misalignment_rad=jnp.deg2rad(jnp.stack([values[f"{p}.misalignment_deg[{k}]"] for k in range(N_THRUSTERS)])),
+            com_offset_m=1e-3 * jnp.stack([values[f"{p}.com_offset_mm[{k}]"] for k in range(2)]),
             stuck_closed=jnp.asarray(closed),
             stuck_open=jnp.asarray(opened),
         )

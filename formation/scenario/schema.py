@@ -101,6 +101,8 @@ class AgentSpec:
         mass_kg, inertia_kg_m2: rigid body (dispersible).
         thrust_scale: ``(8,)`` actual/nominal thrust per thruster.
         misalignment_deg: ``(8,)`` nozzle misalignment per thruster, deg.
+        com_offset_mm: ``(x, y)`` centre of mass from the geometric centre,
+            body frame, mm (dispersible; ``formation fit`` writes it).
         stuck_closed, stuck_open: thruster numbers 1..8 with valve faults.
         controller: default controller (phases may override it).
     """
@@ -115,6 +117,7 @@ class AgentSpec:
     inertia_kg_m2: Dist = Fixed(1.092)
     thrust_scale: tuple[Dist, ...] = (Fixed(1.0),) * N_THRUSTERS
     misalignment_deg: tuple[Dist, ...] = (Fixed(0.0),) * N_THRUSTERS
+    com_offset_mm: tuple[Dist, Dist] = (Fixed(0.0), Fixed(0.0))
     stuck_closed: tuple[int, ...] = ()
     stuck_open: tuple[int, ...] = ()
     controller: ControllerSpec = ControllerSpec("idle")

@@ -41,6 +41,7 @@ AGENT_FIELDS = (
     "inertia_kg_m2",
     "thrust_scale",
     "misalignment_deg",
+    "com_offset_mm",
     "stuck_closed",
     "stuck_open",
     "controller",
@@ -141,6 +142,10 @@ def parse_agents(w: Where, raw: Any, table: TableSpec) -> tuple[AgentSpec, ...]:
         vel_raw = a.get("velocity_m_s", [0.0, 0.0])
         array(wv, vel_raw, length=2)
         vel = tuple(parse_dist(wv.index(k), vel_raw[k], lo=-2.0, hi=2.0) for k in range(2))
+        wc = wa.key("com_offset_mm")
+        com_raw = a.get("com_offset_mm", [0.0, 0.0])
+        array(wc, com_raw, length=2)
+        com = tuple(parse_dist(wc.index(k), com_raw[k], lo=-100.0, hi=100.0) for k in range(2))
         closed = _thruster_numbers(wa.key("stuck_closed"), a.get("stuck_closed", []))
         opened = _thruster_numbers(wa.key("stuck_open"), a.get("stuck_open", []))
         both = set(closed) & set(opened)
@@ -158,6 +163,7 @@ def parse_agents(w: Where, raw: Any, table: TableSpec) -> tuple[AgentSpec, ...]:
                 inertia_kg_m2=parse_dist(wa.key("inertia_kg_m2"), a.get("inertia_kg_m2", PAPER_INERTIA_KG_M2), lo=0.0, lo_open=True),
                 thrust_scale=_per_thruster(wa.key("thrust_scale"), a.get("thrust_scale", 1.0), lo=0.0, hi=2.0),
                 misalignment_deg=_per_thruster(wa.key("misalignment_deg"), a.get("misalignment_deg", 0.0), lo=-45.0, hi=45.0),
+                com_offset_mm=com,  # type: ignore[arg-type]
                 stuck_closed=closed,
                 stuck_open=opened,
                 controller=parse_controller(wa.key("controller"), a.get("controller", "idle")),

@@ -5,6 +5,7 @@ within 7 % of nominal), recorded clean and with the sensing noise of
 docs/world.md; the fits share one compile per parameter set.
 """
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from formation.scenario import load
 CLEAN_REL_TOL = 0.01  # issue 16: within 1 % without measurement noise
 NOISY_REL_TOL = 0.03  # issue 16: within 3 % with 5 mm / 0.01 rad noise
 COVER_SIGMAS = 3.0  # the reported 1-sigma covers the truth: |error| < 3 sigma
+COM_TOL_M = 1e-6  # noise-free: the offset to a micrometre
 PREDICT_TOL_M = 1e-9  # the fit's model vs the world's fused substep (reordered arithmetic)
 WEIGHED_MASS_STD_KG = 0.002  # a lab scale
 POSITION_STD_M, YAW_STD_RAD = 0.005, 0.01
@@ -130,3 +132,17 @@ def test_read_back_is_exact(tmp_path, noisy_log):
         np.testing.assert_array_equal(back.pressure_bar, noisy_log.pressure_bar)
         # Written wrapped to (-pi, pi] as motion capture exports it, unwrapped on reading.
         np.testing.assert_allclose(back.yaw_rad, noisy_log.yaw_rad, atol=1e-12)
+
+
+def test_com_offset_is_recovered_and_reaches_the_scenario(tmp_path):
+    from formation.fit import report
+    from formation.scenario import sample
+
+    truth = set_many(TRUTH, {"com_offset": np.array([0.012, -0.008])})
+    log = synthetic.synthesize(truth, COMMANDS[:16], seed=1)
+    result = fit(log, truth.replace(thrusters=TRUTH.thrusters), ("com_offset",))
+    np.testing.assert_allclose(result.estimate["com_offset"], [0.012, -0.008], atol=COM_TOL_M)
+    path, left_out = report.write_scenario(result, "goto_v1", tmp_path / "com.toml")
+    assert left_out == []
+    wp, _, _ = sample(load(path), jax.random.PRNGKey(0), dtype=jnp.float64)
+    np.testing.assert_allclose(np.asarray(wp.slider.thrusters.com_offset_m[0]), result.estimate["com_offset"], atol=1e-12)
