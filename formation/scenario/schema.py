@@ -9,10 +9,12 @@ Arrays are made from it only by :func:`formation.scenario.sample`.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 from formation.params import PAPER_N_THRUSTERS
 from formation.scenario.dist import Dist, Fixed
+from formation.world.params import DEFAULT_SENSING as _S
 
 #: Thrusters per slider in the paper's layout (numbered 1..8 in files).
 N_THRUSTERS = PAPER_N_THRUSTERS
@@ -41,20 +43,21 @@ class TableSpec:
 
 @dataclasses.dataclass(frozen=True)
 class SensingSpec:
-    """The sensors (``[sensing]``); angles in degrees, see ``docs/scenarios.md``."""
+    """The sensors (``[sensing]``); angles in degrees, see ``docs/scenarios.md``.
+    Defaults: :data:`formation.world.params.DEFAULT_SENSING` (in radians there)."""
 
-    range_m: float = 2.0
-    fov_deg: float = 75.0
+    range_m: float = _S["range_m"]
+    fov_deg: float = math.degrees(_S["fov_rad"])
     slots: int | None = None  # None: A - 1 (every neighbour can be seen)
-    neighbour_position_std_m: float = 0.02
-    neighbour_heading_std_deg: float = 1.1459156
-    neighbour_velocity_std_m_s: float = 0.02
-    dropout: float = 0.05
-    position_std_m: float = 0.005
-    heading_std_deg: float = 0.5729578
-    velocity_std_m_s: float = 0.01
-    yaw_rate_std_deg_s: float = 0.5729578
-    pressure_std_bar: float = 1.0
+    neighbour_position_std_m: float = _S["neighbour_position_std_m"]
+    neighbour_heading_std_deg: float = math.degrees(_S["neighbour_heading_std_rad"])
+    neighbour_velocity_std_m_s: float = _S["neighbour_velocity_std_m_s"]
+    dropout: float = _S["dropout_prob"]
+    position_std_m: float = _S["position_std_m"]
+    heading_std_deg: float = math.degrees(_S["heading_std_rad"])
+    velocity_std_m_s: float = _S["velocity_std_m_s"]
+    yaw_rate_std_deg_s: float = math.degrees(_S["yaw_rate_std_rad_s"])
+    pressure_std_bar: float = _S["pressure_std_bar"]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -199,22 +199,27 @@ def default_table(dtype=jnp.float32) -> TableParams:
     )
 
 
+#: The sensors' defaults, field by field of :class:`SensingParams` (its units;
+#: the sources are in its docstring). The one place they are written: the
+#: scenario schema shows the angles in degrees converted from these.
+DEFAULT_SENSING: dict[str, float] = {
+    "range_m": 2.0,
+    "fov_rad": math.radians(75.0),
+    "neighbour_position_std_m": 0.02,
+    "neighbour_heading_std_rad": 0.02,
+    "neighbour_velocity_std_m_s": 0.02,
+    "dropout_prob": 0.05,
+    "position_std_m": 0.005,
+    "heading_std_rad": 0.01,
+    "velocity_std_m_s": 0.01,
+    "yaw_rate_std_rad_s": 0.01,
+    "pressure_std_bar": 1.0,
+}
+
+
 def default_sensing(dtype=jnp.float32) -> SensingParams:
-    """Sensors with the defaults listed in :class:`SensingParams`."""
-    f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
-    return SensingParams(
-        range_m=f(2.0),
-        fov_rad=f(math.radians(75.0)),
-        neighbour_position_std_m=f(0.02),
-        neighbour_heading_std_rad=f(0.02),
-        neighbour_velocity_std_m_s=f(0.02),
-        dropout_prob=f(0.05),
-        position_std_m=f(0.005),
-        heading_std_rad=f(0.01),
-        velocity_std_m_s=f(0.01),
-        yaw_rate_std_rad_s=f(0.01),
-        pressure_std_bar=f(1.0),
-    )
+    """Sensors with the defaults listed in :class:`SensingParams` (:data:`DEFAULT_SENSING`)."""
+    return SensingParams(**{k: jnp.asarray(v, dtype) for k, v in DEFAULT_SENSING.items()})
 
 
 def default_disturbance(dtype=jnp.float32) -> DisturbanceParams:
