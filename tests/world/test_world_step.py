@@ -270,10 +270,6 @@ def test_shape_errors():
 
 
 def test_step_wrench_through_allocation():
-    try:
-        from formation.allocation import allocate  # noqa: F401
-    except ImportError:
-        pytest.skip("formation.allocation.allocate not available yet")
     params = quiet(2, trace_substeps=False)
     s0 = state_of(params, [[1.0, 1.0, 0.0, 0, 0, 0], [3.0, 3.0, 0.0, 0, 0, 0]])
     wrench = jnp.array([[0.7, 0.0, 0.0], [100.0, 0.0, 0.0]])
