@@ -3,9 +3,9 @@
 Promises:
 
 * :func:`rollout` is one run: ``lax.scan`` over the scenario's control steps,
-  each step ``sense -> controllers -> world.step_wrench / step_motion ->
-  timeline.step``, the phase machine of :mod:`formation.tasks.timeline` (the
-  one the env uses too; no Python control flow on traced values). A phase
+  each step :func:`formation.pipeline.control_step` (``sense -> controllers ->
+  world.step_wrench / step_motion -> timeline.step``, the functions the env
+  uses too; no Python control flow on traced values). A phase
   ends on success or failure (its task's failure, or its timeout); on success
   the next phase starts at once (its task state is initialized from the world
   at that step); a failure ends the run; after the end the controllers are
@@ -64,15 +64,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from formation import air as air_model
-from formation import world
-from formation.controllers import POLICIES
+from formation import pipeline
 from formation.pytree import where_tree
-from formation.scenario import Scenario, plan, sample
+from formation.scenario import Scenario, sample
+from formation.shapes import Key, RunKeys
 from formation.tasks import SUCCEEDED, Failure, timeline
-from formation.thrusters import NO_MOTION
 
 
-def keys_of(seed: int, run_ids) -> jax.Array:
+def keys_of(seed: int, run_ids) -> RunKeys:
     """``(len(run_ids), 2)`` keys: run ``i`` of ``seed`` gets ``fold_in(PRNGKey(seed), i)``.
 
     A run's key depends on ``(seed, i)`` only, so chunks of a sweep give the
@@ -83,12 +82,12 @@ def keys_of(seed: int, run_ids) -> jax.Array:
     return jax.vmap(lambda i: jax.random.fold_in(base, i))(ids)
 
 
-def run_keys(seed: int, start: int = 0, count: int = 1) -> jax.Array:
+def run_keys(seed: int, start: int = 0, count: int = 1) -> RunKeys:
     """Keys of runs ``start .. start + count - 1`` of a seed (:func:`keys_of`)."""
     return keys_of(seed, np.arange(start, start + count))
 
 
-def rollout(scenario: Scenario, key, *, record: bool = False, dtype=jnp.float32) -> dict:
+def rollout(scenario: Scenario, key: Key, *, record: bool = False, dtype=jnp.float32) -> dict:
     """One run of ``scenario`` (jittable, ``vmap``-able over ``key``).
 
     Args:
@@ -100,21 +99,9 @@ def rollout(scenario: Scenario, key, *, record: bool = False, dtype=jnp.float32)
     Returns:
         dict of arrays (see the module docstring).
     """
-    pl = plan(scenario)
     k_sample, k_fly = jax.random.split(key)
     wp, ws0, run = sample(scenario, k_sample, dtype=dtype)
     n_phases, a = len(scenario.phases), scenario.n_agents
-    policies = [POLICIES[c.policy] for c in pl.controllers]
-    assignment = jnp.asarray(pl.assignment, jnp.int32)  # (P, A)
-    motion = pl.output == "motion"
-    world_step = world.step_motion if motion else world.step_wrench
-
-    def ctrl(u, gains, obs, ctx):
-        p = policies[u]
-        out = jax.vmap(p.act, in_axes=(None, 0, 0))(gains, obs, ctx)
-        if p.name == "idle" and motion:
-            return jnp.full((a,), NO_MOTION, jnp.int32)
-        return out.astype(jnp.int32) if motion else out.astype(dtype)
 
     carry0 = dict(
         ws=ws0,
@@ -127,15 +114,7 @@ def rollout(scenario: Scenario, key, *, record: bool = False, dtype=jnp.float32)
     def body(c, k):
         ws, tl = c["ws"], c["tl"]
         live = tl.phase < n_phases
-        p = jnp.minimum(tl.phase, n_phases - 1)
-        k_sense, k_step = jax.random.split(jax.random.fold_in(k_fly, k))
-        obs = world.sense(wp, ws, key=k_sense)
-        ctx = timeline.context(scenario, tl, wp, ws)
-        outs = jnp.stack([ctrl(u, run.gains[u], obs, ctx) for u in range(len(policies))])  # (U, A, ...)
-        command = outs[assignment[p], jnp.arange(a)]
-        command = jnp.where(live, command, NO_MOTION if motion else 0.0)
-        ws2, ev = world_step(wp, ws, command, key=k_step)
-        tl2, verdict = timeline.step(scenario, tl, wp, ws2, ev)
+        command, ws2, tl2, ev, verdict = pipeline.control_step(scenario, wp, ws, tl, run, key=jax.random.fold_in(k_fly, k), dtype=dtype)
         now = ws2.time_s
         c2 = dict(
             ws=ws2,
@@ -222,7 +201,7 @@ def compiled(scenario: Scenario, *, record: bool = False, dtype=jnp.float32):
     return _COMPILED[k]
 
 
-def run_batch(scenario: Scenario, keys, *, record: bool = False, dtype=jnp.float32) -> dict[str, np.ndarray]:
+def run_batch(scenario: Scenario, keys: RunKeys, *, record: bool = False, dtype=jnp.float32) -> dict[str, np.ndarray]:
     """Fly ``len(keys)`` runs of ``scenario`` at once.
 
     Args:
@@ -239,7 +218,7 @@ def run_batch(scenario: Scenario, keys, *, record: bool = False, dtype=jnp.float
     return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
 
 
-def run_one(scenario: Scenario, key, *, record: bool = False, dtype=jnp.float32) -> dict[str, np.ndarray]:
+def run_one(scenario: Scenario, key: Key, *, record: bool = False, dtype=jnp.float32) -> dict[str, np.ndarray]:
     """One run (``run_batch`` with ``R = 1``, the run axis removed)."""
     out = run_batch(scenario, jnp.asarray(key)[None], record=record, dtype=dtype)
     return {k: v[0] for k, v in out.items()}

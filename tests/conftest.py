@@ -1,6 +1,45 @@
-"""Shared test setup: float64 is available everywhere (tests pick dtypes
-explicitly; the package's default stays float32)."""
+"""Shared test setup, and the two precision tiers that ``python -m pytest`` runs.
+
+* The main tier (every test outside ``tests/float32/``) runs with JAX's x64
+  flag on, so float64 is available: tests pick dtypes explicitly, and the
+  package's default stays float32.
+* The float32 tier (``tests/float32/``) runs with x64 **off**, as users run the
+  package (float32 arrays, int32 indices, weak types as in production). JAX
+  fixes the flag before anything is traced, so one process cannot hold both:
+  ``tests/test_float32_tier.py`` runs the tier in a child pytest with
+  ``FORMATION_TEST_X64=0``. Run it alone with
+  ``FORMATION_TEST_X64=0 python -m pytest tests/float32``.
+
+The child compiles its own few functions (the tier is kept small for that);
+``JAX_COMPILATION_CACHE_DIR``, if set, is shared with it.
+"""
+
+import os
+from pathlib import Path
 
 import jax
+import pytest
 
-jax.config.update("jax_enable_x64", True)
+#: Whether this process runs the main tier (x64 on) or the float32 tier.
+X64 = os.environ.get("FORMATION_TEST_X64", "1") != "0"
+jax.config.update("jax_enable_x64", X64)
+
+from flights import fly  # noqa: E402  (after the x64 flag: it imports the package)
+
+FLOAT32_TIER = Path(__file__).resolve().parent / "float32"
+
+
+def pytest_collection_modifyitems(config, items):
+    """Keep each tier in its own process."""
+    for item in items:
+        in_tier = FLOAT32_TIER in Path(str(item.fspath)).resolve().parents
+        if X64 and in_tier:
+            item.add_marker(pytest.mark.skip(reason="float32 tier: runs with x64 off in its own process (tests/test_float32_tier.py)"))
+        elif not X64 and not in_tier:
+            item.add_marker(pytest.mark.skip(reason="main tier: needs x64 on (run without FORMATION_TEST_X64=0)"))
+
+
+@pytest.fixture(scope="session")
+def goto_pd_flight():
+    """``goto_v1`` under ``pose_pd``, noise-free, by the rollout and the env (``tests/flights.py``)."""
+    return fly()

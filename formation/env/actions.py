@@ -14,6 +14,9 @@ Promises (``A`` agents, ``N`` thrusters, one environment):
   (forward, backward, left, right, clockwise, counter-clockwise) and ``6`` =
   all thrusters off.
 * An agent whose ``idle`` flag is set (it has terminated) commands nothing.
+* One mapping from actions to thrust: every mode is :func:`encode`-d into a
+  wrench or duty cycles, and :func:`thrust_command` turns that into thruster
+  magnitudes (the functional env and the PettingZoo adapter both call it).
 """
 
 from __future__ import annotations
@@ -23,11 +26,10 @@ import jax.numpy as jnp
 
 from formation import world
 from formation.allocation import allocate, thrust_bounds
-from formation.thrusters import MOTION_NAMES, directed_motion_command, nominal_wrench_matrix
+from formation.thrusters import MOTION_NAMES, NO_MOTION, motion_masks, nominal_wrench_matrix
 
 #: Discrete actions of the ``motion`` mode: the six motions and "none".
 N_MOTIONS = len(MOTION_NAMES) + 1
-NO_MOTION = len(MOTION_NAMES)
 
 
 def action_shape(mode: str, n_thrusters: int) -> tuple[int, ...]:
@@ -67,19 +69,73 @@ def wrench_magnitudes(thrusters, actions) -> tuple[jnp.ndarray, jnp.ndarray]:
     return result.thrust_n, jnp.broadcast_to(jnp.asarray(result.saturated, bool), (a,))
 
 
-#: :func:`wrench_magnitudes` compiled once per agent count, for every scenario
-#: (the PettingZoo adapter allocates with it outside its step kernel).
-wrench_magnitudes_jit = jax.jit(wrench_magnitudes)
-
-
 def duty_magnitudes(thrusters, duty) -> jnp.ndarray:
     """``(A, N)`` magnitudes of duty cycles ``(A, N)`` (clipped to ``[0, 1]``)."""
     dtype = thrusters.max_thrust_n.dtype
     return jnp.clip(jnp.asarray(duty, dtype).reshape(thrusters.max_thrust_n.shape), 0.0, 1.0) * thrusters.max_thrust_n
 
 
+def encode(mode: str, actions, n_agents: int, n_thrusters: int, dtype=jnp.float32) -> tuple[jnp.ndarray, jnp.ndarray, bool]:
+    """The agents' actions in one mode as the mode-free command :func:`thrust_command` maps.
+
+    ``wrench`` actions become the ``(A, 3)`` wrench (``use_wrench``); ``duty``
+    actions the ``(A, N)`` duty cycles; a ``motion`` index the duty row
+    ``motion_masks()[motion]`` (its thrusters full on: the same magnitudes as
+    :func:`formation.thrusters.directed_motion_command`). The PettingZoo
+    adapter packs its action dicts the same way on the host.
+
+    Returns:
+        ``(wrench (A, 3), duty (A, N), use_wrench)`` with ``use_wrench`` a Python bool.
+    """
+    a, n = n_agents, n_thrusters
+    zero_wrench, zero_duty = jnp.zeros((a, 3), dtype), jnp.zeros((a, n), dtype)
+    if mode == "wrench":
+        return jnp.asarray(actions, dtype).reshape(a, 3), zero_duty, True
+    if mode == "duty":
+        return zero_wrench, jnp.asarray(actions, dtype).reshape(a, n), False
+    if mode == "motion":
+        motion = jnp.clip(jnp.asarray(actions).reshape(a).astype(jnp.int32), 0, NO_MOTION)
+        return zero_wrench, jnp.asarray(motion_masks(n), dtype)[motion], False
+    raise ValueError(f"unknown action mode {mode!r}")  # pragma: no cover - EnvConfig validates
+
+
+def thrust_command(params: world.WorldParams, wrench, duty, use_wrench, idle) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """The one mapping from an encoded command (:func:`encode`) to thruster magnitudes.
+
+    Args:
+        params: the environment.
+        wrench: ``(A, 3)`` normalized wrench (used where ``use_wrench``).
+        duty: ``(A, N)`` duty cycles (used elsewhere).
+        use_wrench: a Python bool (the functional env: only that branch is
+            traced) or a bool scalar (the PettingZoo adapter's kernel, shared by
+            every action mode: ``lax.cond`` runs only the taken branch).
+        idle: ``(A,)`` bool, agents that command nothing (terminated).
+
+    Returns:
+        ``(A, N)`` magnitudes, N, and ``(A,)`` bool ``saturated`` (the
+        allocator could not reach the demand; False outside ``wrench``).
+    """
+    th = params.slider.thrusters
+    dtype = params.dtype
+
+    def from_wrench():
+        mag, sat = wrench_magnitudes(th, wrench)
+        return mag.astype(dtype), sat
+
+    def from_duty():
+        return duty_magnitudes(th, duty).astype(dtype), jnp.zeros((params.n_agents,), bool)
+
+    if isinstance(use_wrench, bool):
+        mag, saturated = from_wrench() if use_wrench else from_duty()
+    else:
+        mag, saturated = jax.lax.cond(jnp.asarray(use_wrench, bool), from_wrench, from_duty)
+    mag = jnp.where(idle[:, None], 0.0, mag)
+    return mag.astype(dtype), saturated & ~idle
+
+
 def magnitudes(mode: str, params: world.WorldParams, actions, idle) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """Per-thruster magnitude command of the agents' actions.
+    """Per-thruster magnitude command of the agents' actions:
+    :func:`thrust_command` of :func:`encode`.
 
     Args:
         mode: one of ``formation.env.config.ACTION_MODES``.
@@ -88,45 +144,7 @@ def magnitudes(mode: str, params: world.WorldParams, actions, idle) -> tuple[jnp
         idle: ``(A,)`` bool, agents that command nothing (terminated).
 
     Returns:
-        ``(A, N)`` magnitudes, N, and ``(A,)`` bool ``saturated`` (the
-        allocator could not reach the demand; False outside ``wrench``).
+        As :func:`thrust_command`.
     """
-    th = params.slider.thrusters
-    a, n = params.n_agents, params.n_thrusters
-    dtype = params.dtype
-    saturated = jnp.zeros((a,), bool)
-    if mode == "wrench":
-        mag, saturated = wrench_magnitudes(th, actions)
-    elif mode == "duty":
-        mag = duty_magnitudes(th, actions)
-    elif mode == "motion":
-        motion = jnp.clip(jnp.asarray(actions).reshape(a).astype(jnp.int32), 0, NO_MOTION)
-        mag = jax.vmap(directed_motion_command)(motion, th)
-    else:  # pragma: no cover - EnvConfig validates
-        raise ValueError(f"unknown action mode {mode!r}")
-    mag = jnp.where(idle[:, None], 0.0, mag)
-    return mag.astype(dtype), saturated & ~idle
-
-
-def mixed_magnitudes(params: world.WorldParams, wrench_mag, wrench_saturated, duty, use_wrench, idle) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """One kernel for every action mode (what the PettingZoo adapter compiles).
-
-    Args:
-        params: the environment.
-        wrench_mag: ``(A, N)`` magnitudes already allocated by
-            :func:`wrench_magnitudes` (used where ``use_wrench``).
-        wrench_saturated: ``(A,)`` their saturation flags.
-        duty: ``(A, N)`` duty cycles (used elsewhere; a directed motion is the
-            duty row ``motion_masks()[motion]``, which gives the same
-            magnitudes as the ``motion`` mode).
-        use_wrench: bool scalar.
-        idle: ``(A,)`` bool, agents that command nothing.
-
-    Returns:
-        As :func:`magnitudes`.
-    """
-    th = params.slider.thrusters
-    use = jnp.asarray(use_wrench, bool)
-    mag = jnp.where(use, jnp.asarray(wrench_mag, params.dtype), duty_magnitudes(th, duty))
-    mag = jnp.where(idle[:, None], 0.0, mag)
-    return mag.astype(params.dtype), jnp.asarray(wrench_saturated, bool) & use & ~idle
+    wrench, duty, use_wrench = encode(mode, actions, params.n_agents, params.n_thrusters, params.dtype)
+    return thrust_command(params, wrench, duty, use_wrench, idle)

@@ -30,13 +30,14 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from formation import world
-from formation.env import actions as act_mod
+from formation import pipeline, world
 from formation.controllers import observe
+from formation.env import actions as act_mod
 from formation.env.config import EnvConfig
-from formation.pytree import pytree_dataclass
+from formation.pytree import pytree_dataclass, where_tree
 from formation.scenario import Scenario, load, sample
 from formation.scenario.schema import N_THRUSTERS
+from formation.shapes import Actions, AgentFlags, Key, Magnitudes, Observations, PerAgent
 from formation.tasks import timeline
 from formation.tasks.base import Failure
 
@@ -56,6 +57,8 @@ class EnvState:
             shown (for the progress shaping).
         valve_fraction: ``(A, N)`` fraction of the last step each valve was open.
         episode_return: ``(A,)`` sum of rewards this episode.
+        next_start: ``None``, or under :class:`AutoReset` the ``(obs, EnvState)``
+            the next episode starts from (sampled ahead).
     """
 
     world_params: world.WorldParams
@@ -67,6 +70,7 @@ class EnvState:
     ref_position_m: jnp.ndarray
     valve_fraction: jnp.ndarray
     episode_return: jnp.ndarray
+    next_start: Any = None
 
 
 def load_scenario(scenario):
@@ -144,12 +148,11 @@ class FormationEnv:
         return wp, ws
 
     def _observe(self, wp, ws, tl, done, *, key):
-        ctx = timeline.context(self.scenario, tl, wp, ws)
-        raw = world.sense(wp, ws, key=key)
+        raw, ctx = pipeline.perceive(self.scenario, wp, ws, tl, key=key)
         obs = observe.flatten(raw, ctx, wp.table.size_m, self.duration_s, done)
         return obs, ctx
 
-    def reset(self, key) -> tuple[jnp.ndarray, EnvState]:
+    def reset(self, key: Key) -> tuple[Observations, EnvState]:
         """Start an episode.
 
         Args:
@@ -177,7 +180,9 @@ class FormationEnv:
         )
         return obs, state
 
-    def step(self, key, state: EnvState, actions):
+    def step(
+        self, key: Key, state: EnvState, actions: Actions
+    ) -> tuple[Observations, EnvState, PerAgent, AgentFlags, AgentFlags, dict]:
         """Advance one control step.
 
         Args:
@@ -192,22 +197,27 @@ class FormationEnv:
         magnitude_n, saturated = self.command(state, actions)
         return self.step_command(key, state, magnitude_n, saturated)
 
-    def command(self, state: EnvState, actions) -> tuple[jnp.ndarray, jnp.ndarray]:
+    def command(self, state: EnvState, actions: Actions) -> tuple[Magnitudes, AgentFlags]:
         """The thruster magnitudes ``(A, N)`` (N) and ``saturated`` ``(A,)`` of
         the agents' actions in this env's action mode (nothing for agents
         already done). The first half of :meth:`step`."""
         return act_mod.magnitudes(self.config.action_mode, state.world_params, actions, state.done)
 
-    def step_command(self, key, state: EnvState, magnitude_n, saturated):
+    def step_command(
+        self, key: Key, state: EnvState, magnitude_n: Magnitudes, saturated: AgentFlags
+    ) -> tuple[Observations, EnvState, PerAgent, AgentFlags, AgentFlags, dict]:
         """The second half of :meth:`step`: the world, the timeline, rewards and
         observations from thruster magnitudes. Independent of the action mode
-        (the adapter compiles it once per scenario for every mode)."""
+        (the adapter compiles it once per scenario for every mode).
+
+        The step is :func:`formation.pipeline.advance` (the world and the
+        phase machine, as in the rollout) and :func:`formation.pipeline.perceive`
+        for the next observation."""
         cfg = self.config
         w = cfg.reward
         wp, ws0 = state.world_params, state.world
         k_world, k_obs = jax.random.split(key)
-        ws, events = world.step(wp, ws0, magnitude_n, key=k_world)
-        tl, verdict = timeline.step(self.scenario, state.timeline, wp, ws, events)
+        ws, tl, events, verdict = pipeline.advance(self.scenario, wp, ws0, state.timeline, magnitude_n, kind="magnitude", key=k_world)
 
         failed_agent = events.grounded | events.lost
         steps = state.step + 1
@@ -255,6 +265,8 @@ class FormationEnv:
         ``success`` (bool, every phase succeeded), ``failure`` (int32, first
         failure code of the timeline), ``air_used_kg`` ``(A,)`` this step,
         ``saturated`` ``(A,)``, ``collisions`` ``(A,)`` this step,
+        ``task_reward`` ``(A,)`` the phase's own shaped reward this step
+        (before the weights of :class:`~formation.env.RewardConfig`),
         ``pressure_bar``-free (read the state for ground truth)."""
         fail = state.timeline.failure
         first_fail = jnp.max(fail)  # codes of a finished timeline: at most one non-zero
@@ -267,24 +279,38 @@ class FormationEnv:
             "air_used_kg": events.air_used_kg,
             "saturated": saturated,
             "collisions": events.collision_count,
+            "task_reward": verdict.reward,
         }
 
-    def null_actions(self):
+    def null_actions(self) -> Actions:
         """Actions that fire nothing, ``(A,) + action_shape``."""
         return act_mod.null_action(self.config.action_mode, self.n_agents, self.n_thrusters, self.dtype)
 
 
+#: ``fold_in`` tag of the key the next episode's start is drawn with (from a reset's key).
+NEXT_START_TAG = 1
+
+
 @dataclasses.dataclass(frozen=True)
 class AutoReset:
-    """Wrap a :class:`FormationEnv` so that ``step`` restarts finished episodes.
+    """Wrap a :class:`FormationEnv` so that ``step`` restarts finished episodes
+    (brax's auto-reset: the start is drawn ahead and selected with ``where``).
 
-    ``step`` has the same signature; when the episode ends (``state.done`` all
-    True after the step) it returns the first observation and state of a new
-    episode drawn with the step's key, and puts the last observation of the old
-    one in ``info["final_obs"]`` and its return in ``info["episode_return"]``
-    (``info["episode_done"]`` says when). Under ``vmap`` both branches are
-    computed (a reset costs about one sensing call and one sample, small
-    beside a step's 50 substeps).
+    * ``reset(key)`` is the env's ``reset(key)`` (the same first episode), and
+      also draws the start of the *next* episode, ``env.reset(fold_in(key,
+      NEXT_START_TAG))``, into ``state.next_start``.
+    * ``step`` has the env's signature. When the episode ends (``state.done``
+      all True after the step) it returns the stored start's observation and
+      state instead, and puts the old episode's last observation in
+      ``info["final_obs"]`` and its return in ``info["episode_return"]``
+      (``info["episode_done"]`` says when). No reset is computed in ``step``:
+      the start is selected with ``where`` (under ``vmap`` a computed reset
+      would run every step, for every environment).
+    * Every episode after the first starts from the stored start until
+      :meth:`resample` draws a new one (the per-step keys still differ, so
+      the episodes do too). Trainers call it once per iteration
+      (:mod:`formation.env.ippo` does), which costs one reset per iteration
+      instead of one per step.
     """
 
     env: FormationEnv
@@ -297,16 +323,22 @@ class AutoReset:
     def __hash__(self) -> int:
         return hash(("autoreset", self.env))
 
-    def reset(self, key):
-        return self.env.reset(key)
+    def reset(self, key: Key) -> tuple[Observations, EnvState]:
+        obs, state = self.env.reset(key)
+        return obs, self.resample(jax.random.fold_in(key, NEXT_START_TAG), state)
 
-    def step(self, key, state: EnvState, actions):
-        k_step, k_reset = jax.random.split(key)
+    def resample(self, key: Key, state: EnvState) -> EnvState:
+        """``state`` with a new start for the next episode, drawn with ``key``."""
+        return state.replace(next_start=self.env.reset(key))
+
+    def step(
+        self, key: Key, state: EnvState, actions: Actions
+    ) -> tuple[Observations, EnvState, PerAgent, AgentFlags, AgentFlags, dict]:
+        k_step, _ = jax.random.split(key)  # the second half was the old per-step reset's key
         obs, new_state, reward, term, trunc, info = self.env.step(k_step, state, actions)
         over = jnp.all(new_state.done)
-        obs0, state0 = self.env.reset(k_reset)
-        pick = lambda a, b: jnp.where(over, a, b)  # noqa: E731
-        out_obs = pick(obs0, obs)
-        out_state = jax.tree.map(pick, state0, new_state)
+        obs0, state0 = state.next_start
+        out_obs = jnp.where(over, obs0, obs)
+        out_state = where_tree(over, state0.replace(next_start=state.next_start), new_state)
         info = dict(info, final_obs=obs, episode_done=over, episode_return=new_state.episode_return)
         return out_obs, out_state, reward, term, trunc, info

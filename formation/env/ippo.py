@@ -202,6 +202,9 @@ def make_iteration(env: FormationEnv, cfg: PPOConfig) -> Callable:
             return (params, obs2, state2, key, ep_ret_sum, ep_count), tr
 
         params, obs, state, key = runner["params"], runner["obs"], runner["state"], runner["key"]
+        # A new start per environment for the episodes that begin in this iteration.
+        key, k_next = jax.random.split(key)
+        state = jax.vmap(venv.resample)(jax.random.split(k_next, b), state)
         init = (params, obs, state, key, jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32))
         (params, obs, state, key, ret_sum, count), traj = jax.lax.scan(body, init, None, length=t_len)
         last_value = mlp_apply(params["critic"], obs.reshape(b * a, -1))[:, 0]
@@ -283,7 +286,7 @@ def init_runner(env: FormationEnv, cfg: PPOConfig) -> dict:
     key = jax.random.PRNGKey(cfg.seed)
     k_params, k_env, key = jax.random.split(key, 3)
     params = init_params(k_params, env.obs_size, env.config.action_mode, int(np.prod(env.action_shape)) or 1, cfg)
-    obs, state = jax.jit(jax.vmap(env.reset))(jax.random.split(k_env, cfg.n_envs))
+    obs, state = jax.jit(jax.vmap(AutoReset(env).reset))(jax.random.split(k_env, cfg.n_envs))
     return {"params": params, "opt": adam_init(params), "obs": obs, "state": state, "key": key}
 
 

@@ -60,14 +60,15 @@ def kernels(core: FormationEnv):
     (:class:`~formation.env.packing.Packer`), and everything the host needs
     comes back as one float32 vector (:func:`unflatten_outputs`).
 
-    The wrench mode's allocation is not in the kernel: the adapter calls
-    :data:`formation.env.actions.wrench_magnitudes_jit` (compiled once per
-    agent count) with the episode's thrusters, which ``reset`` returns.
+    A step is one device call: the actions come in encoded as the mode-free
+    command of :func:`formation.env.actions.encode` (a wrench, duty cycles and
+    ``use_wrench``) and :func:`formation.env.actions.thrust_command` maps them
+    inside the kernel (``lax.cond``: the allocator runs only in the wrench
+    mode), so every action mode shares the one compiled kernel.
 
     Returns:
-        ``(reset(key) -> (key, buffers, obs, thrusters), step(key, buffers,
-        wrench_mag, wrench_saturated, duty, use_wrench) -> (key, buffers,
-        flat), unpack(buffers) -> EnvState)``.
+        ``(reset(key) -> (key, buffers, obs), step(key, buffers, wrench, duty,
+        use_wrench) -> (key, buffers, flat), unpack(buffers) -> EnvState)``.
     """
     _, example = jax.eval_shape(core.reset, jax.random.PRNGKey(0))
     packer = Packer(example)
@@ -75,12 +76,12 @@ def kernels(core: FormationEnv):
     def reset(key):
         key, use = jax.random.split(key)
         obs, state = core.reset(use)
-        return key, packer.pack(state), obs, state.world_params.slider.thrusters
+        return key, packer.pack(state), obs
 
-    def step(key, buffers, wrench_mag, wrench_saturated, duty, use_wrench):
+    def step(key, buffers, wrench, duty, use_wrench):
         key, use = jax.random.split(key)
         state = packer.unpack(buffers)
-        mag, sat = act_mod.mixed_magnitudes(state.world_params, wrench_mag, wrench_saturated, duty, use_wrench, state.done)
+        mag, sat = act_mod.thrust_command(state.world_params, wrench, duty, use_wrench, state.done)
         obs, state, rew, term, trunc, info = core.step_command(use, state, mag, sat)
         f32 = lambda x: jnp.ravel(jnp.asarray(x, jnp.float32))  # noqa: E731
         parts = [obs, rew, term, trunc, info["air_used_kg"]] + [info[k] for k in COMMON_INFO]
@@ -152,8 +153,6 @@ class FormationParallelEnv(ParallelEnv):
         self._use_wrench = np.asarray(self._mode == "wrench")
         self._zero_wrench = np.zeros((a, 3), np.float32)
         self._zero_duty = np.zeros((a, n), np.float32)
-        self._no_saturation = np.zeros((a,), bool)
-        self._thrusters = None
         self._key = jax.random.PRNGKey(0)
         self._state = None
         self._cycles = 0
@@ -200,7 +199,7 @@ class FormationParallelEnv(ParallelEnv):
             self._key = jax.random.PRNGKey(seed)
             for i, a in enumerate(self.possible_agents):
                 self._act_spaces[a].seed(seed + i)
-        self._key, self._state, obs, self._thrusters = self._reset_fn(self._key)
+        self._key, self._state, obs = self._reset_fn(self._key)
         self.agents = list(self.possible_agents)
         self._cycles = 0
         self._host_prev = self._host = None
@@ -229,11 +228,7 @@ class FormationParallelEnv(ParallelEnv):
             for i, act in given:
                 duty[i] = self._motion_duty[int(act)]
         prev = self.host() if self.render_mode == "human" else None
-        if self._mode == "wrench":
-            wmag, wsat = act_mod.wrench_magnitudes_jit(self._thrusters, wrench)
-        else:
-            wmag, wsat = self._zero_duty, self._no_saturation
-        self._key, self._state, flat = self._step_fn(self._key, self._state, wmag, wsat, duty, self._use_wrench)
+        self._key, self._state, flat = self._step_fn(self._key, self._state, wrench, duty, self._use_wrench)
         self._cycles += 1
         obs, rew, term, trunc, air, common = unflatten_outputs(np.array(flat), len(self.possible_agents), self.fenv.obs_size)
         if self.max_cycles is not None and self._cycles >= self.max_cycles:

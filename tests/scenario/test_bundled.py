@@ -1,6 +1,7 @@
-"""Every bundled scenario flies under jit and vmap: 200 dispersed runs in one
-compiled call each, and its bundled controllers succeed in >= 95 % of them
-(seeded); the budget-too-small scenario fails by grounding, never otherwise.
+"""Every bundled scenario (``bundled_names()``) flies under jit and vmap: 200
+dispersed runs in one compiled call each, and its bundled controllers succeed
+in >= 95 % of them (seeded); the budget-too-small scenario fails by grounding,
+never otherwise; the controller-less training scenario runs out of time.
 
 This is the expensive module (one XLA compile per scenario); the runs are
 float32, as the sweep flies them.
@@ -14,13 +15,25 @@ import numpy as np
 import pytest
 
 from formation.rollout import run_batch, run_keys
-from formation.scenario import dispersion_names, load
+from formation.scenario import bundled_names, dispersion_names, load
 from formation.tasks import FAILED, SUCCEEDED, Failure
 
 RUNS = 200
 SEED = 2024
 MIN_SUCCESS = 0.95
-SCENARIOS = ("initial_trial_v1", "open_loop_ramp_v1", "rendezvous_v1", "docking_v1", "formation_v1", "chained_v1")
+#: What each bundled scenario's own controllers do; every bundled name is listed
+#: (checked below), and every one is flown by a test of this module.
+EXPECTED = {
+    "initial_trial_v1": "succeed",
+    "open_loop_ramp_v1": "succeed",
+    "rendezvous_v1": "succeed",
+    "docking_v1": "succeed",
+    "formation_v1": "succeed",
+    "chained_v1": "succeed",
+    "docking_low_air_v1": "ground",  # the budget too small, by design
+    "goto_v1": "idle",  # the env's training scenario: no controller, it runs out of time
+}
+SCENARIOS = tuple(n for n in bundled_names() if EXPECTED.get(n) == "succeed")
 
 #: Success rates measured by this module, for the summary line.
 MEASURED: dict[str, float] = {}
@@ -88,3 +101,17 @@ def test_budget_too_small_fails_by_grounding():
     assert np.all(out["phase_failure"][:, 0] == Failure.GROUNDED)
     assert np.all(out["grounded"][:, 0]) and not out["grounded"][:, 1].any()
     assert np.all(out["end_time_s"] < 30.0)
+
+
+def test_every_bundled_scenario_has_an_expectation():
+    assert set(bundled_names()) == set(EXPECTED)
+
+
+@pytest.mark.slow
+def test_idle_training_scenario_runs_out_of_time():
+    scenario, out = _fly("goto_v1")
+    _check_outputs(scenario, out)
+    assert not out["success"].any()
+    assert np.all(out["phase_status"][:, 0] == FAILED)
+    assert set(np.unique(out["phase_failure"][:, 0]).tolist()) <= {Failure.TIMEOUT, Failure.OUT_OF_TIME}
+    assert np.all(out["end_time_s"] == pytest.approx(scenario.duration_s))
