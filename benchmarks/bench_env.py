@@ -6,10 +6,11 @@ functional env's throughput against batch size.
 
 Table 1: microseconds per ``ParallelEnv.step`` (median of repeats, fixed
 actions, resets included when an episode ends) for formation scenarios and
-MPE2's ``simple_spread_v3`` (3 agents; skipped, and said so, if ``mpe2`` is
-not installed). One formation step is 0.5 s of simulated time: 50 RK4
-substeps per agent, PWM, air, contacts, sensing and (wrench mode) one
-allocation; one MPE2 step is one Euler step.
+MPE2's ``simple_spread`` (``_v4`` in MPE2 1.2, ``_v3`` before; 3 agents;
+skipped, and said so, if ``mpe2`` is not installed), in the same run. One
+formation step is 0.5 s of simulated time: 50 RK4 substeps per agent, PWM,
+air, contacts, sensing and (wrench mode) one allocation, in one device call;
+one MPE2 step is one Euler step.
 
 Table 2: environment-steps and agent-control-steps per second of
 ``jax.jit(jax.vmap(env.step))`` inside a ``lax.scan`` of ``--steps`` steps
@@ -59,17 +60,30 @@ def bench_pettingzoo(scenarios, n_steps: int, repeats: int) -> list[tuple[str, i
             fixed = {a: (np.full(3, 0.3, np.float32) if mode == "wrench" else 0) for a in env.possible_agents}
             us = time_parallel(env, lambda e: {a: fixed[a] for a in e.agents}, n_steps, repeats)
             rows.append((f"formation {name} ({mode})", len(env.possible_agents), us))
-    try:
-        from mpe2 import simple_spread_v3
-    except ImportError:
-        rows.append(("mpe2 simple_spread_v3: SKIPPED (pip install mpe2)", 0, float("nan")))
+    spread = _mpe2_spread()
+    if spread is None:
+        rows.append(("mpe2 simple_spread: SKIPPED (pip install mpe2)", 0, float("nan")))
         return rows
-    env = simple_spread_v3.parallel_env(max_cycles=25)
+    name, module = spread
+    env = module.parallel_env(max_cycles=25)
     env.reset(seed=0)
     fixed = {a: env.action_space(a).sample() for a in env.possible_agents}
     us = time_parallel(env, lambda e: {a: fixed[a] for a in e.agents}, n_steps, repeats)
-    rows.append(("mpe2 simple_spread_v3", len(env.possible_agents), us))
+    rows.append((f"mpe2 {name}", len(env.possible_agents), us))
     return rows
+
+
+def _mpe2_spread():
+    """MPE2's simple_spread, whichever version it ships (1.2 has ``simple_spread_v4``,
+    1.1 ``simple_spread_v3``): ``(name, module)``, or ``None`` without mpe2."""
+    import importlib
+
+    for name in ("simple_spread_v4", "simple_spread_v3"):
+        try:
+            return name, importlib.import_module(f"mpe2.{name}")
+        except ImportError:
+            continue
+    return None
 
 
 def bench_functional(scenario: str, sizes, n_steps: int, repeats: int) -> list[tuple[int, float, float, float]]:
