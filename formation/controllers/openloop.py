@@ -18,10 +18,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from formation.thrusters import DIRECTED_MOTIONS, MOTION_NAMES
 from formation.controllers.base import Gain, Policy
-
-NO_MOTION = len(MOTION_NAMES)
+from formation.thrusters import DIRECTED_MOTIONS, MOTION_NAMES, NO_MOTION
 
 
 def rc_schedule(sequence, valve_fraction: float, pulse_steps: int, n_steps: int, control_dt_s: float) -> np.ndarray:
