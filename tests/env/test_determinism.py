@@ -35,7 +35,7 @@ def test_same_seed_same_trajectory_different_seed_differs():
 
 def test_functional_env_and_adapter_agree():
     """Motion mode: the adapter maps motions to duty rows on the host, the
-    functional env uses ``directed_motion_command``; both must fly the same."""
+    functional env with ``actions.encode``; both must fly the same."""
     from formation.env import FormationEnv, make_config
 
     env = adapter(SMALL, "motion")
