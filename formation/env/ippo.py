@@ -175,6 +175,9 @@ def clip_by_global_norm(grads, max_norm):
 
 # --- training --------------------------------------------------------------------------
 
+#: ``fold_in`` tag of the key that redraws the next episodes' starts each iteration.
+RESAMPLE_TAG = 0x5EED
+
 
 def make_iteration(env: FormationEnv, cfg: PPOConfig) -> Callable:
     """The jitted ``iteration(runner) -> (runner, metrics)`` of PPO on ``env``."""
@@ -202,8 +205,9 @@ def make_iteration(env: FormationEnv, cfg: PPOConfig) -> Callable:
             return (params, obs2, state2, key, ep_ret_sum, ep_count), tr
 
         params, obs, state, key = runner["params"], runner["obs"], runner["state"], runner["key"]
-        # A new start per environment for the episodes that begin in this iteration.
-        key, k_next = jax.random.split(key)
+        # A new start per environment for the episodes that begin in this
+        # iteration (a key folded from the runner's, which stays as it was).
+        k_next = jax.random.fold_in(key, RESAMPLE_TAG)
         state = jax.vmap(venv.resample)(jax.random.split(k_next, b), state)
         init = (params, obs, state, key, jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32))
         (params, obs, state, key, ret_sum, count), traj = jax.lax.scan(body, init, None, length=t_len)
