@@ -107,11 +107,20 @@ def test_every_bundled_scenario_has_an_expectation():
     assert set(bundled_names()) == set(EXPECTED)
 
 
+#: goto_v1's goal and tolerance (scenarios/goto_v1.toml), m.
+GOTO_CENTRE_M, GOTO_RMS_LIMIT_M = 2.0, 0.15
+
+
 @pytest.mark.slow
 def test_idle_training_scenario_runs_out_of_time():
+    """goto_v1 has no controller: a run succeeds only if it starts at the goal
+    (about 2 % of the dispersed starts); every other run times out."""
     scenario, out = _fly("goto_v1")
     _check_outputs(scenario, out)
-    assert not out["success"].any()
-    assert np.all(out["phase_status"][:, 0] == FAILED)
-    assert set(np.unique(out["phase_failure"][:, 0]).tolist()) <= {Failure.TIMEOUT, Failure.OUT_OF_TIME}
-    assert np.all(out["end_time_s"] == pytest.approx(scenario.duration_s))
+    ok = out["success"]
+    start = np.stack([out["dispersion/agents[0].position_m[0]"], out["dispersion/agents[0].position_m[1]"]], axis=-1)
+    at_goal = np.linalg.norm(start - GOTO_CENTRE_M, axis=-1) < GOTO_RMS_LIMIT_M
+    np.testing.assert_array_equal(ok, at_goal)
+    assert np.all(out["phase_status"][~ok, 0] == FAILED)
+    assert set(np.unique(out["phase_failure"][~ok, 0]).tolist()) <= {Failure.TIMEOUT, Failure.OUT_OF_TIME}
+    assert np.all(out["end_time_s"][~ok] == pytest.approx(scenario.duration_s))
