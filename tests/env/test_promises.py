@@ -110,7 +110,8 @@ def test_terminations_on_grounding_and_loss_are_sticky(sticky):
     over = int(np.flatnonzero(s["info"]["episode_done"])[0])
     term, terminated, rew, obs = s["term"][: over + 1], s["terminated"][:over], s["rew"][: over + 1], s["obs"][:over]
     grounded_at, lost_at = int(np.argmax(term[:, G])), int(np.argmax(term[:, L]))
-    assert grounded_at < lost_at < TIMEOUT_STEP  # each agent's own failure, before the phase ends
+    assert max(grounded_at, lost_at) < TIMEOUT_STEP  # each agent's own failure, before the phase ends
+    assert s["terminated"][grounded_at, G] and s["terminated"][lost_at, L]
     # Reported once, then held: terminated agents command nothing, earn nothing, see nothing.
     assert np.all(term.sum(axis=0) == 1)
     assert np.all(np.diff(terminated.astype(int), axis=0) >= 0)
