@@ -17,8 +17,11 @@ Promises:
   drop edge, or the timeline finished: every phase succeeded, or one failed)
   it stays terminated, commands nothing and is rewarded 0. Truncation
   (``max_steps`` reached) is reported only for agents not terminated; a
-  phase that times out exactly at the last step counts as truncation. An episode is over when every agent is terminated
-  or truncated (``state.done`` all True); :class:`AutoReset` restarts it.
+  phase that times out exactly at the last step counts as truncation. An
+  episode is over when every agent is terminated or truncated (``state.done``
+  all True); :class:`AutoReset` restarts it from a start drawn ahead.
+* A step is :func:`formation.pipeline.advance` then
+  :func:`formation.pipeline.perceive`, the functions the rollout flies.
 * The same key and actions give the same trajectory.
 """
 
