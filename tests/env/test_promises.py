@@ -40,7 +40,7 @@ position_m = [1.0, 1.0]
 [[agents]]
 name = "g"
 position_m = [2.0, 2.0]
-pressure_bar = 6.0
+pressure_bar = 7.0
 [[agents]]
 name = "l"
 position_m = [3.6, 3.0]
