@@ -1,15 +1,29 @@
-"""Throughput of the multi-agent world against a bare batched RK4 kernel.
+"""Throughput of the multi-agent world against two bare RK4 kernels.
 
-Prints agent-control-steps/s and agent-substeps/s of ``formation.world.step``
-(vmapped over environments, a rollout of control steps in ``lax.scan``) for
-environments x agents, beside a bare kernel: ``formation.dynamics.rk4_step``
-vmapped over the same total number of sliders, 50 substeps per control step in
-``lax.scan``, wrench held constant (no PWM, air, edges, contacts, noise). Also
-``step_wrench`` (allocation included) if ``formation.allocation`` exists, and
-VMAS ``navigation`` if ``vmas`` is importable. Compile time is excluded (one
-warm-up call); every timing ends with ``block_until_ready``.
+Side by side in one process, for (environments x agents per table) of
+1x1, 256x4, 4096x4 and 1024x32 (``--grid`` to change), float32, parameters
+shared across environments, states drawn as on a table (a grid of positions,
+headings uniform over [-pi, pi], velocities N(0, 0.3) m/s), a rollout of
+control steps in ``lax.scan``, compile excluded (one warm-up call), best of
+``--repeats`` wall-clock runs, every timing ending with ``block_until_ready``:
 
-Usage: ``python benchmarks/bench_world.py [--quick] [--steps N]``
+* ``world``: ``formation.world.step`` vmapped over environments (PWM, air,
+  noise, grounding, contacts, edges: the whole model);
+* kernel **a**: RK4 of the same equations on six separate ``(n,)`` arrays
+  (structure of arrays, inertial velocities), a constant body wrench, cos/sin
+  of the heading at every RK4 stage;
+* kernel **b**, the ceiling: the same, with the heading's cos/sin carried and
+  rotated by each stage's small angle (5th-order series, exact to float32),
+  recomputed from the heading once per control step;
+* VMAS ``navigation`` (agent-steps/s, one physics step each) if ``vmas`` is
+  importable.
+
+The headline is ``world / ceiling`` in agent-substeps/s. ``--scaling`` adds a
+table of agents per table (4, 32, 256; tables grown to keep the density) with
+the share of the substep spent on contacts (pairs placed within reach so the
+impulse work runs every substep, against pairs apart so it is skipped).
+
+Usage: ``python benchmarks/bench_world.py [--steps N] [--repeats R] [--grid 256x4,...] [--scaling]``
 """
 
 from __future__ import annotations
@@ -17,37 +31,45 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import math
-import platform
-import subprocess
+import sys
 import time
+from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from formation import dynamics
-from formation.world import default_world_params, initial_world_state, step, step_wrench
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from common import machine  # noqa: E402
 
-ENVS = (1, 16, 256, 4096, 16384)
-AGENTS = (1, 4, 32)
-# Sliders (envs x agents) above which a combination is skipped (time on a 2-core CPU).
-MAX_SLIDERS = 140_000
+from formation.world import default_world_params, initial_world_state, step  # noqa: E402
+
+SUBSTEPS = 50
+DT_S = 0.01
+MASS_KG, INERTIA_KG_M2 = 4.436, 1.092
+GRID = ((1, 1), (256, 4), (4096, 4), (1024, 32))
 
 
-def _grid_states(n_agents: int, n_envs: int, rng: np.random.Generator) -> np.ndarray:
+def table_states(n_envs: int, n_agents: int, rng: np.random.Generator, size_m: float = 4.0, touching: bool = False):
+    """``(E, A, 6)`` states as on a table: a grid of positions, headings over
+    [-pi, pi], body velocities N(0, 0.3). ``touching``: agents in pairs whose
+    discs (0.35 m) are within the contact reach but not overlapping."""
     side = math.ceil(math.sqrt(n_agents))
-    spacing = 4.0 / (side + 1)
+    spacing = size_m / (side + 1)
     g = np.array([((i % side) + 1, (i // side) + 1) for i in range(n_agents)], float) * spacing
+    if touching:
+        g[1::2, 0] = g[0::2, 0][: len(g[1::2])] + 0.35 * (1.0 + 5e-5)
+        g[1::2, 1] = g[0::2, 1][: len(g[1::2])]
     s = np.zeros((n_envs, n_agents, 6))
     s[..., :2] = g
     s[..., 2] = rng.uniform(-np.pi, np.pi, (n_envs, n_agents))
-    s[..., 3:5] = rng.normal(0, 0.3, (n_envs, n_agents, 2))
+    if not touching:
+        s[..., 3:5] = rng.normal(0, 0.3, (n_envs, n_agents, 2))
     return s
 
 
-def _time(fn, *args, repeats: int) -> float:
-    out = fn(*args)
-    jax.block_until_ready(out)  # compile + warm-up
+def best_time(fn, *args, repeats: int) -> float:
+    jax.block_until_ready(fn(*args))  # compile + warm-up
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -56,19 +78,17 @@ def _time(fn, *args, repeats: int) -> float:
     return best
 
 
-def world_rate(n_envs: int, n_agents: int, n_steps: int, repeats: int, wrench: bool) -> float:
-    """Agent-control-steps per second of the world (shared params across envs)."""
-    params = default_world_params(n_agents)
+def world_rate(n_envs, n_agents, n_steps, repeats, *, size_m=4.0, touching=False) -> float:
+    """Agent-substeps/s of the world."""
+    params = default_world_params(n_agents, size_m=(size_m, size_m))
     rng = np.random.default_rng(0)
-    states = _grid_states(n_agents, n_envs, rng)
-    state = jax.vmap(lambda s: initial_world_state(params, s, 200.0))(jnp.asarray(states, jnp.float32))
-    if wrench:
-        command = jnp.asarray(rng.normal(0, 0.5, (n_envs, n_agents, 3)), jnp.float32)
-        one = lambda s, c, k: step_wrench(params, s, c, key=k)[0]  # noqa: E731
+    states = jnp.asarray(table_states(n_envs, n_agents, rng, size_m, touching), jnp.float32)
+    state = jax.vmap(lambda s: initial_world_state(params, s, 200.0))(states)
+    if touching:  # at rest: keep the pairs in reach for the whole rollout
+        command = jnp.zeros((n_envs, n_agents, 8), jnp.float32)
     else:
         command = jnp.asarray(rng.uniform(0, 0.7, (n_envs, n_agents, 8)), jnp.float32)
-        one = lambda s, c, k: step(params, s, c, key=k)[0]  # noqa: E731
-    batched = jax.vmap(one)
+    batched = jax.vmap(lambda s, c, k: step(params, s, c, key=k)[0])
 
     @jax.jit
     def rollout(state, command, key):
@@ -77,28 +97,99 @@ def world_rate(n_envs: int, n_agents: int, n_steps: int, repeats: int, wrench: b
 
         return jax.lax.scan(body, state, jax.random.split(key, n_steps))[0]
 
-    t = _time(rollout, state, command, jax.random.key(0), repeats=repeats)
-    return n_envs * n_agents * n_steps / t
+    t = best_time(rollout, state, command, jax.random.key(0), repeats=repeats)
+    return n_envs * n_agents * n_steps * SUBSTEPS / t
 
 
-def kernel_rate(n_sliders: int, n_steps: int, repeats: int, substeps: int = 50, dt_s: float = 0.01) -> float:
-    """Agent-control-steps per second of bare vmapped RK4 (50 substeps per step)."""
-    rng = np.random.default_rng(0)
-    s = jnp.asarray(_grid_states(1, n_sliders, rng).reshape(n_sliders, 6), jnp.float32)
-    w = jnp.asarray(rng.normal(0, 0.5, (n_sliders, 3)), jnp.float32)
-    m = jnp.full((n_sliders,), 4.436, jnp.float32)
-    inertia = jnp.full((n_sliders,), 1.092, jnp.float32)
-    rk4 = jax.vmap(dynamics.rk4_step, in_axes=(0, 0, 0, 0, None))
+def _kernel_inputs(n, rng):
+    s = table_states(1, n, rng).reshape(n, 6) if n > 0 else None
+    w = rng.normal(0, 0.5, (n, 3))
+    th = s[:, 2]
+    vx = np.cos(th) * s[:, 3] - np.sin(th) * s[:, 4]
+    vy = np.sin(th) * s[:, 3] + np.cos(th) * s[:, 4]
+    z = tuple(jnp.asarray(v, jnp.float32) for v in (s[:, 0], s[:, 1], th, vx, vy, s[:, 5]))
+    return z, tuple(jnp.asarray(w[:, i], jnp.float32) for i in range(3))
 
-    @jax.jit
-    def run(s, w, m, inertia):
-        def sub(x, _):
-            return rk4(x, w, m, inertia, dt_s), None
 
-        return jax.lax.scan(sub, s, None, length=substeps * n_steps)[0]
+def kernel_a(z, w, n_steps):
+    """RK4, six (n,) arrays, cos/sin at every stage."""
+    fx, fy, tau = w
+    inv_m, alpha = 1.0 / MASS_KG, tau / INERTIA_KG_M2
+    h, sixth = 0.5 * DT_S, DT_S / 6.0
 
-    t = _time(run, s, w, m, inertia, repeats=repeats)
-    return n_sliders * n_steps / t
+    def f(th, vx, vy, r):
+        c, s = jnp.cos(th), jnp.sin(th)
+        return vx, vy, r, (c * fx - s * fy) * inv_m, (s * fx + c * fy) * inv_m, alpha
+
+    def sub(z, _):
+        k1 = f(*z[2:])
+        z2 = [zi + h * ki for zi, ki in zip(z, k1)]
+        k2 = f(*z2[2:])
+        z3 = [zi + h * ki for zi, ki in zip(z, k2)]
+        k3 = f(*z3[2:])
+        z4 = [zi + DT_S * ki for zi, ki in zip(z, k3)]
+        k4 = f(*z4[2:])
+        return tuple(zi + sixth * (a + 2 * b + 2 * c + d) for zi, a, b, c, d in zip(z, k1, k2, k3, k4)), None
+
+    return jax.lax.scan(sub, z, None, length=SUBSTEPS * n_steps)[0]
+
+
+def _rot(phi):
+    p2 = phi * phi
+    return 1.0 - p2 * (0.5 - p2 * (1.0 / 24.0)), phi * (1.0 - p2 * (1.0 / 6.0 - p2 * (1.0 / 120.0)))
+
+
+def kernel_b(z, w, n_steps):
+    """RK4, six (n,) arrays, heading cos/sin carried and rotated by series,
+    recomputed once per control step: the ceiling."""
+    fx, fy, tau = w
+    inv_m, alpha = 1.0 / MASS_KG, tau / INERTIA_KG_M2
+    h, sixth = 0.5 * DT_S, DT_S / 6.0
+
+    def acc(c, s):
+        return (c * fx - s * fy) * inv_m, (s * fx + c * fy) * inv_m
+
+    def sub(carry, _):
+        x, y, th, vx, vy, r, c, s = carry
+        r2 = r + h * alpha
+        r4 = r + DT_S * alpha
+        stages = []
+        for phi in (h * r, h * r2, DT_S * r2):
+            dc, ds = _rot(phi)
+            stages.append((c * dc - s * ds, s * dc + c * ds))
+        a1 = acc(c, s)
+        a2 = acc(*stages[0])
+        a3 = acc(*stages[1])
+        a4 = acc(*stages[2])
+        v2 = (vx + h * a1[0], vy + h * a1[1])
+        v3 = (vx + h * a2[0], vy + h * a2[1])
+        v4 = (vx + DT_S * a3[0], vy + DT_S * a3[1])
+        dth = sixth * (r + 4.0 * r2 + r4)
+        dc, ds = _rot(dth)
+        return (
+            x + sixth * (vx + 2 * v2[0] + 2 * v3[0] + v4[0]),
+            y + sixth * (vy + 2 * v2[1] + 2 * v3[1] + v4[1]),
+            th + dth,
+            vx + sixth * (a1[0] + 2 * a2[0] + 2 * a3[0] + a4[0]),
+            vy + sixth * (a1[1] + 2 * a2[1] + 2 * a3[1] + a4[1]),
+            r4,
+            c * dc - s * ds,
+            s * dc + c * ds,
+        ), None
+
+    def control(z, _):
+        c, s = jnp.cos(z[2]), jnp.sin(z[2])
+        out = jax.lax.scan(sub, (*z, c, s), None, length=SUBSTEPS)[0]
+        return out[:6], None
+
+    return jax.lax.scan(control, z, None, length=n_steps)[0]
+
+
+def kernel_rate(kernel, n, n_steps, repeats) -> float:
+    z, w = _kernel_inputs(n, np.random.default_rng(1))
+    fn = jax.jit(kernel, static_argnums=(2,))
+    t = best_time(fn, z, w, n_steps, repeats=repeats)
+    return n * n_steps * SUBSTEPS / t
 
 
 def vmas_rate(n_envs: int, n_agents: int, n_steps: int) -> float:
@@ -116,60 +207,49 @@ def vmas_rate(n_envs: int, n_agents: int, n_steps: int) -> float:
     return n_envs * n_agents * n_steps / (time.perf_counter() - t0)
 
 
+def _steps(n_sliders: int, requested: int | None) -> int:
+    return requested or max(2, min(20, int(2e5 // n_sliders) + 2))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="envs (1, 256, 4096) x agents (1, 4), fewer steps")
     ap.add_argument("--steps", type=int, default=None, help="control steps per timed rollout")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--grid", default=None, help="comma-separated ENVSxAGENTS, e.g. 256x4,4096x4")
+    ap.add_argument("--scaling", action="store_true", help="also the agents-per-table scaling table")
+    ap.add_argument("--no-vmas", action="store_true")
     args = ap.parse_args()
-    envs = (1, 256, 4096) if args.quick else ENVS
-    agents = (1, 4) if args.quick else AGENTS
-    repeats = 2 if args.quick else 3
-    try:
-        from formation.allocation import allocate  # noqa: F401
-
-        have_alloc = True
-    except ImportError:
-        have_alloc = False
-    have_vmas = importlib.util.find_spec("vmas") is not None
-    try:
-        cpu = [l for l in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines() if "Model name" in l]
-        cpu = cpu[0].split(":", 1)[1].strip()
-    except Exception:  # noqa: BLE001
-        cpu = platform.processor()
-    print(f"# machine: {cpu}; jax {jax.__version__} {jax.default_backend()} devices={jax.device_count()}; float32")
-    print(f"# allocation: {'included in a second column' if have_alloc else 'formation.allocation not importable: step_wrench skipped'}")
-    print(f"# vmas: {'measured' if have_vmas else 'not importable (optional peers extra): skipped'}")
-    head = "| envs | agents | world acs/s | world as/s | kernel as/s | world/kernel |"
-    sep = "|---:|---:|---:|---:|---:|---:|"
-    if have_alloc:
-        head += " world+alloc acs/s | (w+a)/kernel |"
-        sep += "---:|---:|"
+    grid = GRID if args.grid is None else tuple(tuple(int(v) for v in g.split("x")) for g in args.grid.split(","))
+    have_vmas = not args.no_vmas and importlib.util.find_spec("vmas") is not None
+    print(f"# {machine()}; float32; best of {args.repeats}")
+    print("# as/s = agent-substeps per second (10 ms each); a = RK4 with cos/sin per stage; b = carried rotation (ceiling)")
+    head = "| envs x agents | world as/s | kernel a as/s | ceiling b as/s | world / a | **world / ceiling** |"
+    sep = "|---|---:|---:|---:|---:|---:|"
     if have_vmas:
-        head += " vmas agent-steps/s |"
-        sep += "---:|"
-    print("# acs = agent-control-steps (0.5 s, 50 substeps); as = agent-substeps")
+        head += " VMAS agent-steps/s | world / VMAS |"
+        sep += "---:|---:|"
     print(head)
     print(sep, flush=True)
-    skipped = []
-    for a in agents:
-        for e in envs:
-            if e * a > MAX_SLIDERS:
-                skipped.append(f"{e}x{a}")
-                continue
-            steps = args.steps or max(2, min(20, int(2e5 // (e * a)) + 2))
-            if args.quick:
-                steps = max(2, steps // 4)
-            w = world_rate(e, a, steps, repeats, wrench=False)
-            k = kernel_rate(e * a, steps, repeats)
-            row = f"| {e} | {a} | {w:,.0f} | {w * 50:,.0f} | {k * 50:,.0f} | {w / k:.2f} |"
-            if have_alloc:
-                wa = world_rate(e, a, steps, repeats, wrench=True)
-                row += f" {wa:,.0f} | {wa / k:.2f} |"
-            if have_vmas:
-                row += f" {vmas_rate(e, a, 20):,.0f} |"
-            print(row, flush=True)
-    if skipped:
-        print(f"# skipped (more than {MAX_SLIDERS} sliders, too slow for this machine): {', '.join(skipped)}")
+    for e, a in grid:
+        steps = _steps(e * a, args.steps)
+        w = world_rate(e, a, steps, args.repeats)
+        ka = kernel_rate(kernel_a, e * a, steps, args.repeats)
+        kb = kernel_rate(kernel_b, e * a, steps, args.repeats)
+        row = f"| {e} x {a} | {w:.3g} | {ka:.3g} | {kb:.3g} | {w / ka:.2f} | **{w / kb:.3f}** |"
+        if have_vmas:
+            v = vmas_rate(e, a, 20)
+            row += f" {v:.3g} | {w / v:.1f}x |"
+        print(row, flush=True)
+    if args.scaling:
+        print()
+        print("| agents per table | envs | table m | world as/s, apart | world as/s, pairs in reach | contact share |")
+        print("|---:|---:|---:|---:|---:|---:|", flush=True)
+        for a, e in ((4, 256), (32, 32), (256, 4)):
+            size = 4.0 * math.sqrt(a / 4)
+            steps = args.steps or 2
+            far = world_rate(e, a, steps, args.repeats, size_m=size)
+            near = world_rate(e, a, steps, args.repeats, size_m=size, touching=True)
+            print(f"| {a} | {e} | {size:.0f} | {far:.3g} | {near:.3g} | {1 - near / far:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

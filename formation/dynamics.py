@@ -14,7 +14,10 @@ Written for one slider; ``jax.vmap`` it over agents and environments.
 
 from __future__ import annotations
 
+import math
+
 import jax.numpy as jnp
+import numpy as np
 
 STATE_DIM = 6
 X, Y, THETA, VX, VY, R = range(STATE_DIM)
@@ -126,3 +129,124 @@ def body_velocity(theta: jnp.ndarray, v_inertial: jnp.ndarray) -> jnp.ndarray:
         [c * v_inertial[..., 0] + s * v_inertial[..., 1], -s * v_inertial[..., 0] + c * v_inertial[..., 1]],
         axis=-1,
     )
+
+
+# --- Structure-of-arrays form, shared by formation.slider and formation.world ---
+#
+# The world's substep loop (and the slider's control step) integrate the same
+# ODE as rk4_step, but on separate arrays of any batch shape (``()`` for one
+# slider, ``(A,)`` for a table), in inertial-velocity coordinates, with the
+# heading's cos/sin *carried* instead of evaluated at every RK4 stage: each
+# stage's heading differs from the substep's start by a small angle
+# (``|r| dt / 2`` or ``|r| dt``, 5e-3 rad at 1 rad/s), and rotating the carried
+# (cos, sin) by it through a short series is exact to float32 (and float64) for
+# the yaw rates a slider reaches. XLA's CPU cos/sin cost more than the rest of
+# the substep together (``docs/performance.md``), and more for larger angles.
+
+
+def small_rotation(phi):
+    """``(cos phi, sin phi)`` of a small angle by the 5th-order series.
+
+    Truncation error below ``phi^6 / 720`` (cos) and ``phi^7 / 5040`` (sin):
+    under float32's rounding (6e-8) for ``|phi| < 0.25`` rad, i.e. yaw rates
+    below 25 rad/s at the paper's 10 ms substep; under float64's for
+    ``|phi| < 0.01`` (1 rad/s).
+    """
+    p2 = phi * phi
+    return 1.0 - p2 * (0.5 - p2 * (1.0 / 24.0)), phi * (1.0 - p2 * (1.0 / 6.0 - p2 * (1.0 / 120.0)))
+
+
+def rotate(c, s, dc, ds):
+    """``(cos, sin)`` of the sum of two angles given by their cos/sin."""
+    return c * dc - s * ds, s * dc + c * ds
+
+
+def rk4_inertial(c, s, vx, vy, r, fx, fy, tau, inv_mass, inv_inertia, gx, gy, dt_s):
+    """One classical RK4 step of the paper's ODE in inertial-velocity coordinates.
+
+    The same step as :func:`rk4_step` (same stages, same wrench held constant),
+    on separate arrays of one batch shape, with the heading entering only
+    through its carried ``(c, s) = (cos theta, sin theta)``.
+
+    Args:
+        c, s: cos and sin of the heading at the step's start.
+        vx, vy: inertial velocity, m/s.
+        r: yaw rate, rad/s.
+        fx, fy, tau: body wrench, N, N, N m.
+        inv_mass, inv_inertia: ``1/m`` (1/kg), ``1/I`` (1/(kg m^2)).
+        gx, gy: external inertial acceleration (tilt), m/s^2.
+        dt_s: step, s.
+
+    Returns:
+        ``(dx, dy, dtheta, vx, vy, r, c, s)``: the position and heading
+        *increments* (for the caller's compensated sums), the new velocities and
+        yaw rate, and cos/sin of the new heading (the start rotated by
+        ``dtheta``).
+    """
+    half = 0.5 * dt_s
+    sixth = dt_s / 6.0
+    alpha = tau * inv_inertia
+    r2 = r + half * alpha  # yaw rate at stages 2 and 3
+    r4 = r + dt_s * alpha
+
+    def accel(ck, sk):
+        return (ck * fx - sk * fy) * inv_mass + gx, (sk * fx + ck * fy) * inv_mass + gy
+
+    # Stage headings: theta, theta + r dt/2, theta + r2 dt/2, theta + r2 dt.
+    a1x, a1y = accel(c, s)
+    c2, s2 = rotate(c, s, *small_rotation(half * r))
+    c3, s3 = rotate(c, s, *small_rotation(half * r2))
+    c4, s4 = rotate(c, s, *small_rotation(dt_s * r2))
+    v2x, v2y = vx + half * a1x, vy + half * a1y
+    a2x, a2y = accel(c2, s2)
+    v3x, v3y = vx + half * a2x, vy + half * a2y
+    a3x, a3y = accel(c3, s3)
+    v4x, v4y = vx + dt_s * a3x, vy + dt_s * a3y
+    a4x, a4y = accel(c4, s4)
+    dx = sixth * (vx + 2.0 * v2x + 2.0 * v3x + v4x)
+    dy = sixth * (vy + 2.0 * v2y + 2.0 * v3y + v4y)
+    dtheta = sixth * (r + 2.0 * r2 + 2.0 * r2 + r4)
+    nvx = vx + sixth * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
+    nvy = vy + sixth * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
+    nc, ns = rotate(c, s, *small_rotation(dtheta))
+    # Hold |(cos, sin)| at 1: the rounding of a constant rotation is the same
+    # every substep, so its norm error would grow linearly (one Newton step of
+    # 1/sqrt on a value within ulps of 1).
+    norm = 1.5 - 0.5 * (nc * nc + ns * ns)
+    nc, ns = nc * norm, ns * norm
+    return dx, dy, dtheta, nvx, nvy, r + sixth * (alpha + 2.0 * alpha + 2.0 * alpha + alpha), nc, ns
+
+
+def compensated_add(hi, lo, increment):
+    """Add ``increment`` to the value ``hi + lo`` carried as a compensated pair.
+
+    A substep moves a slider by about 1e-3 m and turns it by about 1e-2 rad,
+    near float32's resolution of a coordinate of a few metres or radians
+    (2.4e-7): plain sums walk by half an ulp per substep, 0.6 mm per minute and
+    0.09 rad over a 7-minute spin (``docs/model.md``, "Precision"). ``lo``
+    keeps what ``hi`` cannot hold (Fast2Sum), so the pair is exact to the
+    increment's own rounding.
+
+    Returns:
+        ``(hi, lo)`` after the addition.
+    """
+    y = increment + lo
+    t = hi + y
+    return t, y - (t - hi)
+
+
+def wrap_heading(hi, lo):
+    """Wrap a compensated heading ``hi + lo`` into about ``[-pi, pi]``.
+
+    Whole turns are removed with ``2 pi`` split into its nearest value of the
+    dtype and the remainder (which goes into ``lo``), so one wrap loses nothing
+    for ``|hi| < 4 pi`` (the subtraction is then exact by Sterbenz's lemma);
+    callers wrap once per control step, so that holds below 12 rad/s.
+    """
+    two_pi_hi = 2.0 * math.pi
+    two_pi_lo = 0.0
+    if hi.dtype == jnp.float32:
+        two_pi_hi = float(np.float32(two_pi_hi))
+        two_pi_lo = 2.0 * math.pi - two_pi_hi
+    k = jnp.round(hi * (1.0 / two_pi_hi))  # whole turns (0 inside [-pi, pi])
+    return hi - k * two_pi_hi, lo - k * two_pi_lo

@@ -1,16 +1,38 @@
-"""One slider through one control step: PWM, thrust with supply pressure, RK4,
-air drawn as the valves actually fire, and grounding.
+"""One slider through one control step: PWM (or its average), thrust with
+supply pressure, RK4, air drawn as the valves actually fire, and grounding.
 
-Everything is written for a single slider and ``vmap``-ed by callers (see
-:func:`batched_control_step`). The multi-agent world (``formation.world``)
-reuses :func:`substep` inside its own substep loop, where contacts and edges
-are resolved between substeps.
+Promises:
+
+* The *stages* of a substep are written once here, on separate arrays of any
+  batch shape ``B`` (``()`` for one slider, ``(A,)`` for a table), and
+  :mod:`formation.world` builds its substep loop from them (it adds contacts
+  and edges between substeps):
+
+  - :func:`drive_of`: what the valve pattern fixes for a whole control step
+    (the full-supply body wrench and thrust of every substep), computed once;
+  - :func:`flight_substep`: the air system (:func:`formation.air.substep`:
+    supply factor, draw, lift), RK4 (:func:`formation.dynamics.rk4_inertial`,
+    the heading's cos/sin carried, the pose in compensated sums), and a
+    grounded slider held at rest;
+  - :func:`kinematics_of` / :func:`state_of`: between the ``(..., 6)`` state
+    (body velocities, ``formation.dynamics``) and the substep carry
+    (:class:`Kinematics`: inertial velocities, carried cos/sin), once per
+    control step; the heading is wrapped into ``[-pi, pi]`` there.
+
+* :func:`control_step` (one slider; ``vmap`` it, or use
+  :func:`batched_control_step`) and :func:`substep` (one substep) are the
+  public entry points; ``timing.actuation`` ("pwm" or "average",
+  ``formation.pwm``) is honoured by both.
+* Float32 holds a whole flight: position and heading are carried as
+  compensated pairs (``SliderState.pose_residual``), so a 7-minute spin at
+  0.8 rad/s stays within 1e-3 rad and 1 mm of float64 (``docs/model.md``).
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
 
 from formation import air as air_model
 from formation import dynamics, pwm
@@ -24,15 +46,20 @@ class SliderState:
     """Dynamic state of one slider.
 
     Attributes:
-        state: ``(6,)`` ``[x, y, theta, v_x, v_y, r]`` (``formation.dynamics``).
-        air: tank contents.
+        state: ``(6,)`` ``[x, y, theta, v_x, v_y, r]`` (``formation.dynamics``);
+            the heading is wrapped into ``[-pi, pi]`` after every control step.
+        air: tank contents (opaque to this module: ``formation.air``).
         grounded: bool, the bearings have lost pressure and the slider rests on
             the table (stays so: the tank never refills).
+        pose_residual: ``(3,)`` low-order parts of ``x, y, theta`` (m, m, rad):
+            the pose is ``state[:3] + pose_residual``, to float32's resolution
+            of each substep's increment (``formation.dynamics.compensated_add``).
     """
 
     state: jnp.ndarray
     air: air_model.AirState
     grounded: jnp.ndarray
+    pose_residual: jnp.ndarray
 
 
 @pytree_dataclass
@@ -40,7 +67,8 @@ class SubstepTrace:
     """What happened in one substep (for metrics and visualization).
 
     Attributes:
-        valve_open: ``(N,)`` bool, the valves that were open.
+        valve_open: ``(N,)`` the valves that were open (bool; the float open
+            fraction under ``"average"`` actuation).
         thrust_n: ``(N,)`` thrust each valve delivered, N.
         air_used_kg: air drawn in the substep, kg.
     """
@@ -50,14 +78,209 @@ class SubstepTrace:
     air_used_kg: jnp.ndarray
 
 
+@pytree_dataclass
+class Kinematics:
+    """Pose and velocity in the form the substep loop carries (batch shape ``B``).
+
+    Attributes:
+        x, y, theta: pose, m, m, rad (the leading parts of compensated sums).
+        x_lo, y_lo, theta_lo: their low-order parts.
+        vx, vy: *inertial* velocity, m/s (RK4's coordinates; edges and
+            contacts work in this frame too).
+        r: yaw rate, rad/s.
+        cos, sin: of the heading, carried (rotated by each substep's turn).
+    """
+
+    x: jnp.ndarray
+    y: jnp.ndarray
+    theta: jnp.ndarray
+    x_lo: jnp.ndarray
+    y_lo: jnp.ndarray
+    theta_lo: jnp.ndarray
+    vx: jnp.ndarray
+    vy: jnp.ndarray
+    r: jnp.ndarray
+    cos: jnp.ndarray
+    sin: jnp.ndarray
+
+
+@pytree_dataclass
+class FlightCarry:
+    """What one substep hands the next, per slider (batch shape ``B``).
+
+    Attributes:
+        kin: :class:`Kinematics`.
+        air: the tank (``formation.air.AirState``, opaque here).
+        grounded: bool.
+    """
+
+    kin: Kinematics
+    air: air_model.AirState
+    grounded: jnp.ndarray
+
+
+@pytree_dataclass
+class Drive:
+    """What the valve pattern fixes, per substep, at full supply (leading axis ``S``).
+
+    Attributes:
+        fx, fy, tau: ``(S, *B)`` body wrench, N, N, N m.
+        thrust_n: ``(S, *B)`` total thrust delivered, N (drives the air draw).
+    """
+
+    fx: jnp.ndarray
+    fy: jnp.ndarray
+    tau: jnp.ndarray
+    thrust_n: jnp.ndarray
+
+
+@pytree_dataclass
+class Body:
+    """Constants of the rigid body over a control step (batch shape ``B``).
+
+    Attributes:
+        inv_mass: ``1/m``, 1/kg.
+        inv_inertia: ``1/I``, 1/(kg m^2).
+        gx, gy: external inertial acceleration (table tilt), m/s^2.
+    """
+
+    inv_mass: jnp.ndarray
+    inv_inertia: jnp.ndarray
+    gx: jnp.ndarray
+    gy: jnp.ndarray
+
+
 def initial_slider(state, pressure_bar, params: SliderParams) -> SliderState:
     """A lifted slider at ``state`` with its tank at ``pressure_bar``."""
     dtype = params.dtype
+    state = jnp.asarray(state, dtype)
     return SliderState(
-        state=jnp.asarray(state, dtype),
+        state=state,
         air=air_model.initial_air(jnp.asarray(pressure_bar, dtype), params.air),
         grounded=~air_model.lifted(jnp.asarray(pressure_bar, dtype), params.air),
+        pose_residual=jnp.zeros(state.shape[:-1] + (3,), dtype),
     )
+
+
+# ---------------------------------------------------------------- stages
+
+
+def kinematics_of(state: Float[Array, "*b 6"], pose_residual: Float[Array, "*b 3"]) -> Kinematics:
+    """The substep carry of ``(..., 6)`` states: inertial velocities and the
+    heading's cos/sin (the one trigonometry of a control step)."""
+    theta, theta_lo = state[..., dynamics.THETA], pose_residual[..., 2]
+    c0, s0 = jnp.cos(theta), jnp.sin(theta)
+    # cos/sin of theta + theta_lo (|theta_lo| is below one ulp of theta).
+    c, s = c0 - s0 * theta_lo, s0 + c0 * theta_lo
+    vbx, vby = state[..., dynamics.VX], state[..., dynamics.VY]
+    return Kinematics(
+        x=state[..., dynamics.X],
+        y=state[..., dynamics.Y],
+        theta=theta,
+        x_lo=pose_residual[..., 0],
+        y_lo=pose_residual[..., 1],
+        theta_lo=theta_lo,
+        vx=c * vbx - s * vby,
+        vy=s * vbx + c * vby,
+        r=state[..., dynamics.R],
+        cos=c,
+        sin=s,
+    )
+
+
+def state_of(kin: Kinematics) -> tuple[Float[Array, "*b 6"], Float[Array, "*b 3"]]:
+    """``(state, pose_residual)`` of a carry: body velocities (from the carried
+    cos/sin), the heading wrapped into ``[-pi, pi]``."""
+    theta, theta_lo = dynamics.wrap_heading(kin.theta, kin.theta_lo)
+    c, s = kin.cos, kin.sin
+    state = jnp.stack([kin.x, kin.y, theta, c * kin.vx + s * kin.vy, -s * kin.vx + c * kin.vy, kin.r], axis=-1)
+    return state, jnp.stack([kin.x_lo, kin.y_lo, theta_lo], axis=-1)
+
+
+def drive_of(thrusters, is_open: Float[Array, "s *b n"] | Bool[Array, "s *b n"], thrust_factor=None):
+    """What a control step's valve pattern fixes, once for all its substeps.
+
+    Args:
+        thrusters: ``ThrusterParams`` with leaves of batch shape ``B`` (+ ``(N,)``).
+        is_open: ``(S, *B, N)`` valves after faults (bool, or open fractions).
+        thrust_factor: optional ``(*B, N)`` multiplicative thrust noise.
+
+    Returns:
+        ``(drive, thrust_per_open_n)``: the :class:`Drive` and the ``(*B, N)``
+        thrust each valve delivers when open at full supply (noise and scale
+        included), N.
+    """
+    per_open = thrusters.max_thrust_n if thrust_factor is None else thrusters.max_thrust_n * thrust_factor
+    open_f = is_open.astype(per_open.dtype)
+    coef = actual_wrench_matrix(thrusters) * per_open[..., None, :]  # (*B, 3, N)
+    wrench = jnp.einsum("s...n,...kn->ks...", open_f, coef)  # (3, S, *B)
+    thrust_per_open = per_open * thrusters.thrust_scale
+    thrust = jnp.einsum("s...n,...n->s...", open_f, thrust_per_open)
+    return Drive(fx=wrench[0], fy=wrench[1], tau=wrench[2], thrust_n=thrust), thrust_per_open
+
+
+def body_of(params: SliderParams, accel_inertial_m_s2=None) -> Body:
+    """The :class:`Body` constants of (batched) slider parameters."""
+    p = params.platform
+    if accel_inertial_m_s2 is None:
+        gx = gy = jnp.zeros_like(p.mass_kg)
+    else:
+        accel = jnp.asarray(accel_inertial_m_s2, p.mass_kg.dtype)
+        gx, gy = accel[..., 0], accel[..., 1]
+    return Body(inv_mass=1.0 / p.mass_kg, inv_inertia=1.0 / p.inertia_kg_m2, gx=gx, gy=gy)
+
+
+def _select(mask, new, old):
+    return jax.tree.map(lambda n, o: jnp.where(mask, n, o), new, old)
+
+
+def flight_substep(
+    params: SliderParams, body: Body, carry: FlightCarry, drive: Drive, active=None
+) -> tuple[FlightCarry, jnp.ndarray, jnp.ndarray]:
+    """One substep of the sliders' own physics (no contacts, no edges).
+
+    Args:
+        params: slider parameters (leaves of batch shape ``B``; only ``air`` and
+            ``timing`` are read).
+        body: :func:`body_of`.
+        carry: the state at the substep's start.
+        drive: this substep's slice of :func:`drive_of` (batch shape ``B``).
+        active: optional bool ``B``; inactive (lost) sliders are frozen and
+            draw no air.
+
+    Returns:
+        ``(carry, supply, used_kg)``: the state after the substep, the thrust
+        scale of this substep (``formation.air``; 0 for inactive sliders) and
+        the air drawn, kg.
+    """
+    dt = params.timing.substep_dt_s
+    k = carry.kin
+    new_air, air_step = air_model.substep(carry.air, params.air, drive.thrust_n, dt)
+    supply = air_step.supply_factor
+    dx, dy, dth, vx, vy, r, c, s = dynamics.rk4_inertial(
+        k.cos, k.sin, k.vx, k.vy, k.r, supply * drive.fx, supply * drive.fy, supply * drive.tau,
+        body.inv_mass, body.inv_inertia, body.gx, body.gy, dt,
+    )  # fmt: skip
+    x, x_lo = dynamics.compensated_add(k.x, k.x_lo, dx)
+    y, y_lo = dynamics.compensated_add(k.y, k.y_lo, dy)
+    theta, theta_lo = dynamics.compensated_add(k.theta, k.theta_lo, dth)
+    moved = Kinematics(x=x, y=y, theta=theta, x_lo=x_lo, y_lo=y_lo, theta_lo=theta_lo, vx=vx, vy=vy, r=r, cos=c, sin=s)
+    # A grounded slider rests on the table: friction stops it (docs/model.md).
+    zero = jnp.zeros_like(k.vx)
+    rest = k.replace(vx=zero, vy=zero, r=zero)
+    kin = _select(carry.grounded, rest, moved)
+    grounded = carry.grounded | ~air_step.lifted
+    used = air_step.used_kg
+    if active is not None:
+        kin = _select(active, kin, k)
+        new_air = _select(active, new_air, carry.air)
+        grounded = jnp.where(active, grounded, carry.grounded)
+        used = jnp.where(active, used, 0.0)
+        supply = jnp.where(active, supply, 0.0)
+    return FlightCarry(kin=kin, air=new_air, grounded=grounded), supply, used
+
+
+# ---------------------------------------------------------------- entry points
 
 
 def substep(
@@ -68,7 +291,7 @@ def substep(
     thrust_noise: jnp.ndarray | None = None,
     wrench_matrix: jnp.ndarray | None = None,
 ) -> tuple[SliderState, SubstepTrace]:
-    """Advance one slider by one propagation step.
+    """Advance one slider by one propagation step (the stages above, once).
 
     Args:
         params: the slider's parameters.
@@ -78,36 +301,22 @@ def substep(
         accel_inertial_m_s2: optional ``(2,)`` external inertial acceleration.
         thrust_noise: optional ``(N,)`` multiplicative thrust factor for this
             substep (1 = no noise).
-        wrench_matrix: optional precomputed ``actual_wrench_matrix(thrusters)``
-            (constant over a control step; pass it to avoid recomputing it).
+        wrench_matrix: unused (kept for callers; the wrench matrix now comes
+            from :func:`drive_of`).
 
     Returns:
         The new state and the substep's trace.
     """
+    del wrench_matrix
     th = params.thrusters
-    dt = params.timing.substep_dt_s
     is_open = pwm.apply_faults(valve_open, th.stuck_closed, th.stuck_open)
-    # Nominal thrust per open valve at full supply; hardware errors (magnitude
-    # scale, misalignment) live in the actual wrench matrix.
-    nominal_full = is_open.astype(th.max_thrust_n.dtype) * th.max_thrust_n
-    if thrust_noise is not None:
-        nominal_full = nominal_full * thrust_noise
-    # The air system (formation.air.substep): the thrust scale of this substep
-    # from the supply at its start, the air drawn, and the lift after.
-    new_air, air_step = air_model.substep(slider.air, params.air, jnp.sum(nominal_full * th.thrust_scale), dt)
-    nominal = nominal_full * air_step.supply_factor
-    thrust = nominal * th.thrust_scale
-    a = actual_wrench_matrix(th) if wrench_matrix is None else wrench_matrix
-    wrench = a @ nominal
-    new_state = dynamics.rk4_step(
-        slider.state, wrench, params.platform.mass_kg, params.platform.inertia_kg_m2, dt, accel_inertial_m_s2
-    )
-    lifted = ~slider.grounded
-    # A grounded slider rests on the table: friction stops it (docs/model.md).
-    new_state = jnp.where(lifted, new_state, slider.state.at[3:].set(0.0))
-    grounded = slider.grounded | ~air_step.lifted
-    out = SliderState(state=new_state, air=new_air, grounded=grounded)
-    return out, SubstepTrace(valve_open=is_open, thrust_n=thrust, air_used_kg=air_step.used_kg)
+    drive, per_open = drive_of(th, is_open[None], thrust_noise)
+    carry = FlightCarry(kin=kinematics_of(slider.state, slider.pose_residual), air=slider.air, grounded=slider.grounded)
+    carry, supply, used = flight_substep(params, body_of(params, accel_inertial_m_s2), carry, jax.tree.map(lambda v: v[0], drive))
+    state, residual = state_of(carry.kin)
+    out = SliderState(state=state, air=carry.air, grounded=carry.grounded, pose_residual=residual)
+    thrust = is_open.astype(per_open.dtype) * per_open * supply
+    return out, SubstepTrace(valve_open=is_open, thrust_n=thrust, air_used_kg=used)
 
 
 @pytree_dataclass
@@ -134,14 +343,14 @@ class StepSummary:
 def control_step(
     params: SliderParams,
     slider: SliderState,
-    magnitude_n: jnp.ndarray,
-    accel_inertial_m_s2: jnp.ndarray | None = None,
+    magnitude_n: Float[Array, " n"],
+    accel_inertial_m_s2: Float[Array, "2"] | None = None,
 ) -> tuple[SliderState, StepSummary]:
     """Hold a per-thruster magnitude command for one control step.
 
     The command (from any allocator) goes through PWM (or its average, per
     ``timing.actuation``, ``formation.pwm``) and drives
-    ``timing.substeps_per_control`` substeps.
+    ``timing.substeps_per_control`` substeps of :func:`flight_substep`.
 
     Args:
         params: the slider's parameters.
@@ -154,27 +363,34 @@ def control_step(
     """
     timing = params.timing
     dt = timing.substep_dt_s
-    on = pwm.on_substeps(magnitude_n, params.thrusters.max_thrust_n, timing)
-    a = actual_wrench_matrix(params.thrusters)
-    zero_n = jnp.zeros_like(params.thrusters.max_thrust_n)
+    th = params.thrusters
+    on = pwm.on_substeps(magnitude_n, th.max_thrust_n, timing)
+    is_open = pwm.apply_faults(pwm.control_pattern(magnitude_n, th.max_thrust_n, timing), th.stuck_closed, th.stuck_open)
+    drive, per_open = drive_of(th, is_open)
+    body = body_of(params, accel_inertial_m_s2)
 
-    pattern = pwm.control_pattern(magnitude_n, params.thrusters.max_thrust_n, timing)
+    def one(carry, xs):
+        carry, supply, used = flight_substep(params, body, carry, xs)
+        return carry, (supply, used)
 
-    def body(carry, valve_open):
-        s, open_s, impulse, used = carry
-        s, tr = substep(params, s, valve_open, accel_inertial_m_s2, wrench_matrix=a)
-        return (s, open_s + tr.valve_open * dt, impulse + tr.thrust_n * dt, used + tr.air_used_kg), None
-
-    init = (slider, zero_n, zero_n, jnp.zeros((), zero_n.dtype))
-    (s, open_s, impulse, used), _ = jax.lax.scan(body, init, pattern)
-    return s, StepSummary(on_substeps=on, valve_open_s=open_s, impulse_n_s=impulse, air_used_kg=used)
+    init = FlightCarry(kin=kinematics_of(slider.state, slider.pose_residual), air=slider.air, grounded=slider.grounded)
+    carry, (supply, used) = jax.lax.scan(one, init, drive)
+    state, residual = state_of(carry.kin)
+    open_f = is_open.astype(per_open.dtype)
+    summary = StepSummary(
+        on_substeps=on,
+        valve_open_s=jnp.sum(open_f, axis=0) * dt,
+        impulse_n_s=per_open * jnp.einsum("sn,s->n", open_f, supply) * dt,
+        air_used_kg=jnp.sum(used),
+    )
+    return SliderState(state=state, air=carry.air, grounded=carry.grounded, pose_residual=residual), summary
 
 
 def batched_control_step(
     params: SliderParams,
     sliders: SliderState,
-    magnitude_n: jnp.ndarray,
-    accel_inertial_m_s2: jnp.ndarray | None = None,
+    magnitude_n: Float[Array, "*b n"],
+    accel_inertial_m_s2: Float[Array, "*b 2"] | Float[Array, "2"] | None = None,
 ) -> tuple[SliderState, StepSummary]:
     """:func:`control_step` over any leading batch shape (agents, environments...).
 
