@@ -29,8 +29,6 @@ two paper sliders) in one 10 ms substep, i.e. 35 m/s; it is not handled.
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -193,64 +191,3 @@ def any_overlap(px, py, radius_m, active):
     upper = np.triu(np.ones((a, a), bool), 1)  # each pair once
     near = (dx * dx + dy * dy < reach * reach) & upper & active[:, None] & active[None, :]
     return jnp.any(near)
-
-
-def when_any(pred, fn, state, consts):
-    """``fn(state, consts)`` if ``pred``, else ``(state, zeros)`` (the second
-    output of ``fn`` zeroed): a ``lax.cond`` that stays a branch under ``vmap``.
-
-    Under ``vmap`` a ``lax.cond`` with a batched predicate becomes a select
-    that runs both branches for every member. Here the batch runs ``fn`` once,
-    for all members, if *any* member's ``pred`` holds, and skips it otherwise.
-    ``fn`` must therefore leave a member whose ``pred`` is False unchanged
-    (returning zeros as its second output), as :func:`disc_contacts_xy` does
-    when no pair touches. Differentiable (forward and reverse): derivatives
-    are taken through the plain ``lax.cond``.
-
-    Args:
-        pred: scalar bool.
-        fn: ``(state, consts) -> (state, extra)``; it must not close over
-            traced values (pass them in ``consts``).
-        state: a pytree of arrays.
-        consts: a pytree of arrays, read only.
-
-    Returns:
-        ``(state, extra)``.
-    """
-    return _when_any(fn, pred, state, consts)
-
-
-def _skip(fn, state, consts):
-    extra = jax.eval_shape(fn, state, consts)[1]
-    return state, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), extra)
-
-
-def _cond(fn, pred, state, consts):
-    return jax.lax.cond(pred, fn, lambda o, c: _skip(fn, o, c), state, consts)
-
-
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _when_any(fn, pred, state, consts):
-    @jax.custom_batching.custom_vmap
-    def gated(pred, state, consts):
-        return _cond(fn, pred, state, consts)
-
-    @gated.def_vmap
-    def _rule(axis_size, in_batched, pred, state, consts):
-        pred_batched, state_batched, consts_batched = in_batched
-
-        def lead(tree, batched):
-            return jax.tree.map(lambda x, b: x if b else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x)), tree, batched)
-
-        state, consts = lead(state, state_batched), lead(consts, consts_batched)
-        run = jnp.any(pred) if pred_batched else pred
-        out = jax.lax.cond(run, jax.vmap(fn), jax.vmap(lambda o, c: _skip(fn, o, c)), state, consts)
-        return out, jax.tree.map(lambda _: True, out)
-
-    return gated(pred, state, consts)
-
-
-@_when_any.defjvp
-def _when_any_jvp(fn, primals, tangents):
-    pred, state, consts = primals
-    return jax.jvp(lambda o, c: _cond(fn, pred, o, c), (state, consts), tangents[1:])

@@ -33,13 +33,8 @@ from formation import slider as slider_model
 from formation.allocation import allocate
 from formation.pytree import pytree_dataclass
 from formation.thrusters import directed_motion_command
-from formation.world.contact import (
-    any_overlap,
-    bumper_edges_xy,
-    disc_contacts_xy,
-    drop_edges_xy,
-    when_any,
-)
+from formation.world import broadphase
+from formation.world.contact import bumper_edges_xy, drop_edges_xy
 from formation.world.params import WorldParams, check_agent_axis, tilt_accel_m_s2
 from formation.world.state import StepEvents, SubstepTrace, WorldState
 
@@ -67,36 +62,33 @@ class WorldCarry:
     used_kg: jnp.ndarray
 
 
-def _contact_passes(n_passes, xy, consts):
-    """``n_passes`` Jacobi passes of :func:`disc_contacts_xy`; returns
-    ``((x, y, vx, vy), hit)`` with ``hit`` the ``(A, A)`` pairs that exchanged
-    an impulse in any pass."""
-    radius, w, restitution, active = consts
-    hit = jnp.zeros((xy[0].shape[0],) * 2, bool)
-    for _ in range(n_passes):
-        *xy, h = disc_contacts_xy(*xy, radius, w, restitution, active)
-        hit = hit | h
-    return tuple(xy), hit
+def _contact_branch(n_passes, state, consts):
+    """The impulse work of a substep, and its counters: ``state`` is
+    ``(x, y, vx, vy, contact (A, A), n_contact (A,))``."""
+    *xy, contact, n_contact = state
+    xy, hit = broadphase.contacts(n_passes, tuple(xy), consts)
+    return (*xy, contact | hit, n_contact + jnp.sum(hit, axis=1, dtype=jnp.int32)), jnp.zeros((), bool)
 
 
-def _interactions(params: WorldParams, kin, grounded, lost):
+def _interactions(params: WorldParams, kin, grounded, lost, contact, n_contact):
     """Contacts, then edges, on the inertial positions and velocities of ``kin``.
 
-    Returns ``(kin, lost, hit_contact (A, A), hit_edge (A,))``.
+    Returns ``(kin, lost, contact, n_contact, hit_edge (A,))`` with the
+    contact counters of the step updated.
     """
     a = params.n_agents
     radius = params.slider.platform.radius_m
     active = ~lost
     x, y, vx, vy = kin.x, kin.y, kin.vx, kin.vy
-    hit_contact = jnp.zeros((a, a), bool)
     if a > 1:
         w = jnp.where(grounded, 0.0, 1.0 / params.slider.platform.mass_kg)
-
-        passes = functools.partial(_contact_passes, params.contact_passes)
         consts = (radius, w, params.contact_restitution, active)
-        # The impulse work only when some pair is within reach (exactly a
-        # no-op otherwise; under vmap it runs if any environment needs it).
-        (x, y, vx, vy), hit_contact = when_any(any_overlap(x, y, radius, active), passes, (x, y, vx, vy), consts)
+        # The impulse work (and the (A, A) bookkeeping) only when some pair
+        # is within reach: exactly a no-op otherwise; under vmap it runs for
+        # the batch if any environment needs it.
+        near = broadphase.any_within_reach(x, y, radius, active)
+        branch = functools.partial(_contact_branch, params.contact_passes)
+        (x, y, vx, vy, contact, n_contact), _ = broadphase.when_any(near, branch, (x, y, vx, vy, contact, n_contact), consts)
     # Edges last: whatever RK4 and the contact corrections did, every disc
     # ends the substep inside the table (bumper) or is lost (drop).
     size = params.table.size_m
@@ -113,7 +105,7 @@ def _interactions(params: WorldParams, kin, grounded, lost):
         x_lo=jnp.where(x == x_in, kin.x_lo, 0.0),
         y_lo=jnp.where(y == y_in, kin.y_lo, 0.0),
     )  # fmt: skip
-    return kin, lost_after, hit_contact, hit_edge
+    return kin, lost_after, contact, n_contact, hit_edge
 
 
 def step(
@@ -173,12 +165,14 @@ def step(
     def one(carry: WorldCarry, xs):
         alive = ~carry.lost  # at the substep's start
         flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=~carry.lost)
-        kin, lost, hit_contact, hit_edge = _interactions(params, flight.kin, flight.grounded, carry.lost)
+        kin, lost, contact, n_contact, hit_edge = _interactions(
+            params, flight.kin, flight.grounded, carry.lost, carry.contact, carry.n_contact
+        )
         carry = WorldCarry(
             flight=flight.replace(kin=kin),
             lost=lost,
-            contact=carry.contact | hit_contact,
-            n_contact=carry.n_contact + jnp.sum(hit_contact, axis=1, dtype=jnp.int32),
+            contact=contact,
+            n_contact=n_contact,
             edge=carry.edge | hit_edge,
             n_edge=carry.n_edge + hit_edge.astype(jnp.int32),
             used_kg=carry.used_kg + used,
