@@ -26,12 +26,13 @@ import functools
 
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float, Int, PRNGKeyArray
+from jaxtyping import PRNGKeyArray
 
 from formation import pwm
 from formation import slider as slider_model
 from formation.allocation import allocate
 from formation.pytree import pytree_dataclass
+from formation.shapes import AgentInts, Magnitudes, Wrench
 from formation.thrusters import directed_motion_command
 from formation.world import broadphase
 from formation.world.contact import bumper_edges_xy, drop_edges_xy
@@ -109,7 +110,7 @@ def _interactions(params: WorldParams, kin, grounded, lost, contact, n_contact):
 
 
 def step(
-    params: WorldParams, state: WorldState, magnitude_n: Float[Array, "agents n"], *, key: PRNGKeyArray
+    params: WorldParams, state: WorldState, magnitude_n: Magnitudes, *, key: PRNGKeyArray
 ) -> tuple[WorldState, StepEvents]:
     """Advance one environment by one control step.
 
@@ -238,7 +239,7 @@ def step(
 
 
 def step_wrench(
-    params: WorldParams, state: WorldState, wrench: Float[Array, "agents 3"], *, key: PRNGKeyArray
+    params: WorldParams, state: WorldState, wrench: Wrench, *, key: PRNGKeyArray
 ) -> tuple[WorldState, StepEvents]:
     """:func:`step` with a body-wrench command, allocated to thrusters.
 
@@ -261,7 +262,7 @@ def step_wrench(
 
 
 def step_motion(
-    params: WorldParams, state: WorldState, motion: Int[Array, " agents"], *, key: PRNGKeyArray
+    params: WorldParams, state: WorldState, motion: AgentInts, *, key: PRNGKeyArray
 ) -> tuple[WorldState, StepEvents]:
     """:func:`step` with the paper's directed motions (RC mode).
 
