@@ -10,6 +10,7 @@ See ``docs/allocation.md`` for the formulation, algorithm and measurements.
 from formation.allocation.reference import ReferenceResult, solve_reference
 from formation.allocation.solver import (
     DEFAULTS,
+    MIN_TORQUE_ARM_M,
     PAPER_FAST_F64,
     AllocationResult,
     allocate,
@@ -21,6 +22,7 @@ from formation.allocation.solver import (
 
 __all__ = [
     "DEFAULTS",
+    "MIN_TORQUE_ARM_M",
     "PAPER_FAST_F64",
     "AllocationResult",
     "ReferenceResult",

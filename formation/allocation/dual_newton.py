@@ -82,53 +82,87 @@ def cholesky_solve3(h: tuple, r: tuple) -> tuple:
     return d0, d1, d2
 
 
+def clip_slope(z, lo, hi):
+    """``d clip(z, lo, hi) / dz`` as JAX differentiates ``jnp.clip``: 1 inside, 0
+    outside, 1/2 at a bound (1/4 when ``lo = hi = z``).
+
+    The Newton matrix ``A D A'`` uses this ``D``, so it is the exact Jacobian of the
+    thrusts that autodiff sees. That matters at ties: at zero demand every thrust
+    sits exactly on its bound (``z = lo = 0``), and a ``D`` of zeros there (where
+    autodiff sees 1/2) made the derivative through the iterations grow by about
+    ``rho`` a step, to 1e70. With it, the derivative at ``b = 0`` is the average of
+    the one-sided ones (``A J = I``: the wrench follows the demand).
+    """
+    above = jnp.where(z > lo, 1.0, jnp.where(z == lo, 0.5, 0.0))
+    m = jnp.maximum(z, lo)
+    below = jnp.where(m < hi, 1.0, jnp.where(m == hi, 0.5, 0.0))
+    return (above * below).astype(jnp.result_type(z))
+
+
 def _dot3(col, v):
     """``col' v`` for a column (3 arrays) and a 3-vector (3 arrays)."""
     return col[0] * v[0] + col[1] * v[1] + col[2] * v[2]
 
 
-def exact_step(z, x, q, lo, hi, slope0, prox):
-    """Exact maximizer ``alpha >= 0`` of the proximal dual model along a direction.
+def safe_norm3(v) -> jnp.ndarray:
+    """``|v|`` of a 3-vector (three arrays), scaled so it neither under- nor
+    overflows, and with a finite (zero) derivative at ``v = 0``."""
+    big = jnp.maximum(jnp.maximum(jnp.abs(v[0]), jnp.abs(v[1])), jnp.abs(v[2]))
+    nz = big > 0
+    safe = jnp.where(nz, big, 1)
+    ssq = (v[0] / safe) ** 2 + (v[1] / safe) ** 2 + (v[2] / safe) ** 2
+    return jnp.where(nz, safe * jnp.sqrt(jnp.where(nz, ssq, 1)), 0)
 
-    Along ``lam + alpha d`` the model's derivative is the non-increasing,
-    piecewise-linear ``psi(alpha) = slope0 - sum_k q_k (clip(z_k + alpha q_k, lo_k,
-    hi_k) - x_k) - alpha prox`` with ``q = A' d`` and ``prox = |d|^2 / rho``. It is
-    evaluated at every kink; the root lies on the segment after the last kink with
-    ``psi >= 0``, where ``psi`` is linear with the slope of the thrusters free there.
 
-    Args:
-        z, x, q, lo, hi: lists of ``N`` arrays: ``A' lam``, ``clip(z, lo, hi)``,
-            ``A' d`` and the bounds.
-        slope0: ``psi(0)``, the model's slope along ``d`` (non-negative for a
-            Newton direction).
-        prox: ``|d|^2 / rho`` (positive unless ``d = 0``).
+def _ray(z, q, qh, lo, hi):
+    """Kinks of the ray ``z + alpha q`` (alpha a multiple of the Newton step ``d``).
 
-    Returns:
-        The step length ``alpha`` (batch shape).
+    On the ray, ``clip(z_k + alpha q_k, lo_k, hi_k) = z_k + q_k clamp(alpha, enter_k,
+    leave_k)``: thruster ``k`` is inside its bounds for ``alpha`` in ``[enter_k,
+    leave_k]``. Returns ``(enter, leave, s)`` with ``s_k = qh_k^2`` (``qh = q / |d|``).
     """
-    n = len(z)
-    dtype = jnp.result_type(slope0)
-    # On the ray, clip(z_k + t q_k, lo_k, hi_k) = z_k + q_k clamp(t, enter_k, leave_k)
-    # (thruster k is inside its bounds for t in [enter_k, leave_k]), so
-    # psi(t) = c - t prox - sum_k q_k^2 clamp(t, enter_k, leave_k): 3 flops a term.
     enter, leave, s = [], [], []
-    c = slope0
-    for k in range(n):
+    for k in range(len(z)):
         nz = q[k] != 0
         rq = jnp.where(nz, 1 / jnp.where(nz, q[k], 1), 0)
         t_lo = (lo[k] - z[k]) * rq
         t_hi = (hi[k] - z[k]) * rq
-        e = jnp.where(nz, jnp.minimum(t_lo, t_hi), 0)
-        l = jnp.where(nz, jnp.maximum(t_lo, t_hi), 0)
-        sk = q[k] * q[k]
-        c = c + sk * jnp.clip(0, e, l)
-        enter.append(e)
-        leave.append(l)
-        s.append(sk)
+        enter.append(jnp.where(nz, jnp.minimum(t_lo, t_hi), 0))
+        leave.append(jnp.where(nz, jnp.maximum(t_lo, t_hi), 0))
+        s.append(qh[k] * qh[k])
+    return enter, leave, s
+
+
+def exact_step(z, q, qh, lo, hi, slope, prox):
+    """Exact maximizer ``alpha >= 0`` of the proximal dual model along ``lam + alpha d``.
+
+    The model's derivative along the ray, divided by ``|d|^2`` so that it is of order
+    one whatever the size of ``d`` (a demand of 1e-30 N gives ``|d|^2`` far below
+    float32's smallest number), is the non-increasing, piecewise-linear
+    ``psi(alpha) = slope - alpha prox - sum_k qh_k^2 (clamp(alpha, enter_k, leave_k)
+    - clamp(0, enter_k, leave_k))``. It is evaluated at every kink; the root lies on
+    the segment after the last kink with ``psi >= 0``, where ``psi`` is linear with
+    the slope of the thrusters free there.
+
+    Args:
+        z, q, qh, lo, hi: lists of ``N`` arrays: ``A' lam``, ``A' d``, ``A' d / |d|``
+            and the bounds.
+        slope: ``psi(0) = d' grad / |d|^2`` (non-negative for a Newton direction).
+        prox: ``1 / rho`` (positive).
+
+    Returns:
+        The step length ``alpha`` (batch shape), in multiples of ``d``.
+    """
+    n = len(z)
+    enter, leave, s = _ray(z, q, qh, lo, hi)
+    # psi(t) = c - t prox - sum_k s_k clamp(t, enter_k, leave_k): 3 flops a term.
+    c = slope
+    for k in range(n):
+        c = c + s[k] * jnp.clip(0, enter[k], leave[k])
     # psi at every kink. Fully unrolled (N^2 scalar terms) for small N; beyond, a
     # rolled loop over kinks: XLA:CPU's compile time explodes on larger unrolled
     # graphs (6 min for N = 12), the rolled loop compiles fast but runs ~10x slower.
-    alpha_lo = jnp.zeros_like(slope0)
+    alpha_lo = jnp.zeros_like(slope)
     if n <= UNROLL_MAX_THRUSTERS:
         for t in enter + leave:
             psi = c - t * prox
@@ -149,35 +183,53 @@ def exact_step(z, x, q, lo, hi, slope0, prox):
         alpha_lo = jax.lax.fori_loop(0, n, at_kinks(e_all), alpha_lo)
         alpha_lo = jax.lax.fori_loop(0, n, at_kinks(l_all), alpha_lo)
     # psi is linear after alpha_lo up to the next kink, with the slope of the
-    # thrusters free there
+    # thrusters free there (prox > 0, so the slope never vanishes)
     psi_lo = c - alpha_lo * prox
-    slope = prox
+    slope_lo = prox
     for k in range(n):
         psi_lo = psi_lo - s[k] * jnp.clip(alpha_lo, enter[k], leave[k])
         free = (enter[k] <= alpha_lo) & (alpha_lo < leave[k])
-        slope = slope + jnp.where(free, s[k], 0)
-    psi_lo = jnp.maximum(psi_lo, 0)
-    safe = slope > jnp.finfo(dtype).tiny
-    return alpha_lo + jnp.where(safe, psi_lo / jnp.where(safe, slope, 1), 0)
+        slope_lo = slope_lo + jnp.where(free, s[k], 0)
+    return alpha_lo + jnp.maximum(psi_lo, 0) / slope_lo
 
 
-def guarded_step(z, x, q, lo, hi, slope0, prox):
+def guarded_step(z, q, qh, lo, hi, slope, prox):
     """Cheap step for the augmented-Lagrangian blocks: the full Newton step unless it
     overshoots the maximizer along ``d``, else the root of the chord of ``psi`` on
-    ``[0, 1]`` (same arguments as :func:`exact_step`; ``O(N)`` instead of ``O(N^2)``).
+    ``[0, 1]`` (same arguments and scaling as :func:`exact_step`; ``O(N)`` instead of
+    ``O(N^2)``).
     """
-    psi1 = slope0 - prox
+    enter, leave, s = _ray(z, q, qh, lo, hi)
+    psi1 = slope - prox
     for k in range(len(z)):
-        psi1 = psi1 - q[k] * (jnp.clip(z[k] + q[k], lo[k], hi[k]) - x[k])
-    drop = slope0 - psi1
-    chord = jnp.where(drop > 0, slope0 / jnp.where(drop > 0, drop, 1), 1)
+        psi1 = psi1 - s[k] * (jnp.clip(1, enter[k], leave[k]) - jnp.clip(0, enter[k], leave[k]))
+    drop = slope - psi1
+    chord = jnp.where(drop > 0, slope / jnp.where(drop > 0, drop, 1), 1)
     return jnp.where(psi1 >= 0, 1, jnp.clip(chord, 0, 1))
 
 
-def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, inner: int, settle_tol: float, searched: int | None = None, track: bool = True):
+def proximal_model(a, b, lo, hi, lam, centre, rho: float):
+    """The proximal dual model ``g(lam) - |lam - centre|^2 / (2 rho)`` that the first
+    block of :func:`dual_newton` maximizes (``g(lam) = lam'b - sum_k phi_k(a_k' lam)``,
+    ``phi_k(z) = z x - x^2 / 2`` at ``x = clip(z, lo_k, hi_k)``); used to pick the
+    better of two starting points.
+
+    Args:
+        a: ``(3, N, ...)``; b, lam, centre: ``(3, ...)``; lo, hi: ``(N, ...)``.
+
+    Returns:
+        ``(...)`` the model's value.
+    """
+    z = jnp.sum(a * lam[:, None], axis=0)
+    x = jnp.clip(z, lo, hi)
+    dist = lam - centre
+    return jnp.sum(lam * b, axis=0) - jnp.sum(z * x - x * x / 2, axis=0) - jnp.sum(dist * dist, axis=0) / (2 * rho)
+
+
+def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, inner: int, settle_tol: float, searched: int | None = None, track: bool = True, centre0=None):
     """Run ``iterations`` proximal semismooth Newton steps from ``lam0``.
 
-    The proximal centre is ``lam0`` for the first ``first`` steps, then moves to the
+    The proximal centre is ``centre0`` (default ``lam0``) for the first ``first`` steps, then moves to the
     current iterate every ``inner`` steps (an augmented-Lagrangian update): the
     first block solves the elastic problem with weight ``rho``; each later block
     removes most of what is left of its ``O(1/rho)`` error.
@@ -188,6 +240,7 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
         b: ``(3, ...)`` normalized demand.
         lo, hi: ``(N, ...)`` normalized bounds, ``lo <= hi``.
         lam0: ``(3, ...)`` starting dual.
+        centre0: ``(3, ...)`` proximal centre of the first block (default ``lam0``).
         rho: proximal weight (static). Larger is closer to plain Newton.
         iterations: number of steps (static).
         first: steps before the first move of the proximal centre (static).
@@ -234,13 +287,20 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
         h = [jnp.zeros(batch, dtype) + (inv_rho if m in (0, 3, 5) else 0) for m in range(6)]
         for k in range(n):
             gp = [gp[j] - cols[k][j] * x[k] for j in range(3)]
-            free = (z[k] > lo_k[k]) & (z[k] < hi_k[k])
-            h = [h[m] + jnp.where(free, grams[k][m], 0) for m in range(6)]
+            slope_k = clip_slope(z[k], lo_k[k], hi_k[k])
+            h = [h[m] + slope_k * grams[k][m] for m in range(6)]
         d = cholesky_solve3(tuple(h), tuple(gp))
+        # Line search in units of |d|: |d|^2 underflows float32 for tiny demands.
+        size = safe_norm3(d)
+        moving = size > 0
+        inv_size = jnp.where(moving, 1 / jnp.where(moving, size, 1), 0)
+        dh = [dj * inv_size for dj in d]
         q = [_dot3(c, d) for c in cols]
-        slope0 = d[0] * gp[0] + d[1] * gp[1] + d[2] * gp[2]
-        prox = inv_rho * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        alpha = exact_step(z, x, q, lo_k, hi_k, slope0, prox) if search else guarded_step(z, x, q, lo_k, hi_k, slope0, prox)
+        qh = [_dot3(c, dh) for c in cols]
+        slope = (dh[0] * gp[0] + dh[1] * gp[1] + dh[2] * gp[2]) * inv_size
+        step = exact_step if search else guarded_step
+        # d = 0 (converged): alpha = 1, a constant, so derivatives flow through d.
+        alpha = jnp.where(moving, step(z, q, qh, lo_k, hi_k, slope, inv_rho), 1)
         lam = tuple(lam[j] + alpha * d[j] for j in range(3))
         return lam, centre, (tuple(x) if track else x_prev), used
 
@@ -248,7 +308,8 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
     b = [jnp.broadcast_to(b[j], batch) for j in range(3)]
     _, x0 = thrusts(lam0)
     x0 = tuple(jnp.broadcast_to(xk, batch) for xk in x0) if track else ()
-    carry = (lam0, lam0, x0, jnp.zeros(batch, jnp.int32))
+    centre0 = lam0 if centre0 is None else tuple(jnp.broadcast_to(centre0[j], batch).astype(dtype) for j in range(3))
+    carry = (lam0, centre0, x0, jnp.zeros(batch, jnp.int32))
     carry = jax.lax.fori_loop(0, searched, body, carry)
     if searched < iterations:
         carry = jax.lax.fori_loop(searched, iterations, lambda i, c: body(i, c, search=False), carry)

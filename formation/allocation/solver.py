@@ -14,14 +14,24 @@ Promise. For each problem in a batch, with ``A`` the ``3 x N`` wrench matrix and
   taken against ``b = 0``, ``finite_demand = False`` and ``saturated = True``;
   nothing returned is NaN;
 * a demand larger than ``max_demand`` times the reach of the thrusters is pulled
-  radially (in the weighted norm) to that size before solving.
+  radially (in the weighted norm) to that size before solving;
+* the answer is homogeneous down to tiny demands: a demand of 1e-30 N in float32
+  gets thrust in proportion (the line search works in units of the step);
+* ``converged`` certifies the answer (the wrench met, or a duality gap that says
+  no reachable wrench is closer); where it is ``False`` the fixed budget ran out;
+* ``lb > ub`` raises ``ValueError`` when the bounds are concrete; traced bounds
+  cannot raise, so those problems return ``thrust_n = lb``, ``bounds_ok = False``
+  and ``converged = False``;
+* derivatives (``jax.jacobian``, ``jax.grad``) are finite everywhere, zero
+  demand included, and match finite differences where the active set is fixed.
 
 Work is fixed: ``iterations`` steps of :func:`formation.allocation.dual_newton.dual_newton`
 under ``jit``, whatever the data. Float32 and float64 follow the input dtype.
 
 Default weights: ``(1, 1, 1 / L^2)`` with ``L`` the RMS torque arm of the layout
 (``sqrt(sum_k A_tau,k^2 / sum_k (A_x,k^2 + A_y,k^2))``, 0.14 m for the paper's
-Slider), so a torque error of ``L`` N m counts as much as a 1 N force error.
+Slider), so a torque error of ``L`` N m counts as much as a 1 N force error; ``L``
+is floored at :data:`MIN_TORQUE_ARM_M`.
 """
 
 from __future__ import annotations
@@ -31,8 +41,11 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from formation.allocation.dual_newton import cholesky_solve3, dual_newton, gram_products
+from formation.allocation.batching import chunked, from_internal, norm0, to_internal
+from formation.allocation.dual_newton import cholesky_solve3, dual_newton, gram_products, proximal_model
 from formation.params import ThrusterParams
 from formation.pytree import pytree_dataclass
 from formation.thrusters import nominal_wrench_matrix
@@ -45,6 +58,12 @@ DEFAULTS = {
     "float64": dict(rho=1e7, settle_tol=1e-12, tolerance=1e-7, max_demand=1e6),
     "float32": dict(rho=1e3, settle_tol=1e-6, tolerance=1e-4, max_demand=1e3),
 }
+
+#: Floor of the torque arm ``L`` in :func:`default_weights`, m: 1 mm, a hundred times
+#: below the paper's 0.14 m arm, so the torque weight is at most 1e6 (a layout whose
+#: torque arms are rounding noise, 1e-17 m, would otherwise weigh torque by 1e34
+#: and spend all its thrust on a torque it cannot make). docs/allocation.md.
+MIN_TORQUE_ARM_M = 1e-3
 
 #: A shorter float64 budget validated on the paper's layout only (10,000 random
 #: faulted demands, docs/allocation.md); pass as ``solve(..., **PAPER_FAST_F64)``.
@@ -86,58 +105,78 @@ class AllocationResult:
         iterations: ``(...)`` int32. With ``track_iterations``, the steps until the
             thrusts stopped moving (by more than ``settle_tol``; the budget if they
             never did); otherwise the budget.
+        converged: ``(...)`` bool, the answer is certified to the tolerance: the
+            demand is met (weighted residual within ``tolerance`` of one thruster's
+            reach), or the duality gap of the projection onto the reachable set is
+            within ``tolerance`` times the residual (no reachable wrench lies
+            further towards ``b``). ``False``: the budget ran out (hard layouts in
+            float32, docs/allocation.md) or the bounds were invalid.
+        bounds_ok: ``(...)`` bool, ``lb <= ub`` held (only traced bounds can fail:
+            concrete ones raise).
     """
 
-    thrust_n: jnp.ndarray
-    wrench: jnp.ndarray
-    residual: jnp.ndarray
-    residual_norm: jnp.ndarray
-    saturated: jnp.ndarray
-    finite_demand: jnp.ndarray
-    dual: jnp.ndarray
-    iterations: jnp.ndarray
+    thrust_n: Float[Array, "*batch n"]
+    wrench: Float[Array, "*batch 3"]
+    residual: Float[Array, "*batch 3"]
+    residual_norm: Float[Array, "*batch"]
+    saturated: Bool[Array, "*batch"]
+    finite_demand: Bool[Array, "*batch"]
+    dual: Float[Array, "*batch 3"]
+    iterations: Int[Array, "*batch"]
+    converged: Bool[Array, "*batch"]
+    bounds_ok: Bool[Array, "*batch"]
 
 
-def default_weights(a: jnp.ndarray) -> jnp.ndarray:
+def default_weights(a: Float[ArrayLike, "*batch 3 n"]) -> Float[Array, "*batch 3"]:
     """``(1, 1, 1 / L^2)`` with ``L`` the RMS torque arm of the columns of ``a``.
 
     Args:
         a: ``(..., 3, N)`` wrench matrix (rows N, N, N m per N of thrust).
 
     Returns:
-        ``(..., 3)`` weights; ``L`` falls back to 1 m for a layout without torque.
+        ``(..., 3)`` weights; ``L`` is floored at :data:`MIN_TORQUE_ARM_M` and falls
+        back to 1 m for a layout with no torque (or no force) at all, where the
+        weight cannot change the answer.
     """
+    a = jnp.asarray(a)
     force2 = jnp.sum(a[..., 0, :] ** 2 + a[..., 1, :] ** 2, axis=-1)
     torque2 = jnp.sum(a[..., 2, :] ** 2, axis=-1)
     ok = (force2 > 0) & (torque2 > 0)
     arm2 = jnp.where(ok, torque2 / jnp.where(ok, force2, 1), 1)
+    arm2 = jnp.maximum(arm2, MIN_TORQUE_ARM_M**2)
     one = jnp.ones_like(arm2)
     return jnp.stack([one, one, 1 / arm2], axis=-1)
 
 
-def _to_internal(x, batch_shape, tail):
-    """``(*lead, *tail)`` -> ``(*tail, B)`` (or ``(*tail, 1)`` when unbatched)."""
-    if x.ndim == len(tail):
-        return x[..., None]
-    x = jnp.broadcast_to(x, batch_shape + tail).reshape((-1,) + tail)
-    return jnp.moveaxis(x, 0, -1)
+def _check_bounds(lb, ub) -> None:
+    """Raise ``ValueError`` if concrete bounds have ``lb > ub`` anywhere (traced
+    bounds are checked inside: ``bounds_ok``)."""
+    try:
+        lo, hi = np.asarray(lb), np.asarray(ub)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return
+    try:
+        bad = np.broadcast_to(lo > hi, np.broadcast_shapes(lo.shape, hi.shape))
+    except ValueError:
+        return  # shapes do not broadcast: solve reports that
+    if np.any(bad):
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        lo_v = lo[where[-lo.ndim:]] if lo.ndim else lo
+        hi_v = hi[where[-hi.ndim:]] if hi.ndim else hi
+        raise ValueError(
+            f"thrust bounds: lb > ub at index {where} (lb = {float(lo_v)!r} N, ub = {float(hi_v)!r} N) "
+            f"and {int(np.sum(bad)) - 1} other entries; a stuck-open thruster has lb = ub"
+        )
 
 
-def _from_internal(x, batch_shape):
-    """``(*tail, B)`` -> ``(*batch, *tail)``."""
-    x = jnp.moveaxis(x, -1, 0)
-    return x.reshape(batch_shape + x.shape[1:])
-
-
-@functools.partial(jax.jit, static_argnames=("iterations", "first", "inner", "rho", "tolerance", "max_demand", "settle_tol", "searched", "track_iterations", "chunk"))
 def solve(
-    a,
-    b,
-    lb,
-    ub,
+    a: Float[ArrayLike, "*batch 3 n"],
+    b: Float[ArrayLike, "*batch 3"],
+    lb: Float[ArrayLike, "*batch n"] | float,
+    ub: Float[ArrayLike, "*batch n"] | float,
     *,
-    weights=None,
-    dual0=None,
+    weights: Float[ArrayLike, "*batch 3"] | None = None,
+    dual0: Float[ArrayLike, "*batch 3"] | None = None,
     iterations: int | None = None,
     first: int | None = None,
     inner: int | None = None,
@@ -152,24 +191,30 @@ def solve(
     """Allocate wrench demands to thrusters, exactly, for a batch of problems.
 
     All array arguments broadcast over their leading (batch) axes; a single ``a``
-    is shared by a batch of ``b`` without being copied.
+    is shared by a batch of ``b`` without being copied. Jitted (the keyword
+    options are static); callable inside ``jit``, ``vmap`` and ``grad``.
 
     Args:
         a: ``(..., 3, N)`` wrench per unit thrust, rows ``(f_x N, f_y N, tau N m)``.
         b: ``(..., 3)`` demanded wrench.
-        lb, ub: ``(..., N)`` (or scalars) thrust bounds, N, ``lb <= ub``. A failed
+        lb, ub: ``(..., N)`` (or scalars) thrust bounds, N, ``lb <= ub`` (else
+            ``ValueError`` when concrete; see ``bounds_ok`` when traced). A failed
             thruster has ``ub = 0``; a stuck-open one ``lb = ub`` = its thrust.
         weights: ``(..., 3)`` positive weights of the wrench error when ``b`` is out
             of reach; default :func:`default_weights` of ``a``.
-        dual0: ``(..., 3)`` warm start (a previous result's ``dual``); default a
-            pseudo-inverse guess ``2 (A W A')^-1 W b``.
+        dual0: ``(..., 3)`` warm start (a previous result's ``dual``). The solver
+            starts from whichever of ``dual0`` and its cold guess ``2 (A W A')^-1 W b``
+            scores higher on the first block's model, whose centre is always the cold
+            guess, so a warm start is never worse than a cold one
+            (docs/allocation.md#warm-start).
         iterations: static Newton budget; default :func:`default_schedule`.
         first: static; Newton steps on the elastic problem before the first
             augmented-Lagrangian update.
         inner: static; Newton steps between later augmented-Lagrangian updates.
         rho: static proximal weight (normalized units); default per dtype.
         tolerance: static; ``saturated`` when the weighted residual exceeds it times
-            the reach of one full thruster. Default per dtype.
+            the reach of one full thruster; also the ``converged`` tolerance.
+            Default per dtype.
         max_demand: static; demands beyond this many reaches are clamped radially.
         searched: static; how many of the first steps use the exact line search
             (the later, augmented-Lagrangian steps take the full Newton step).
@@ -183,7 +228,17 @@ def solve(
 
     Returns:
         :class:`AllocationResult` with batch shape the broadcast of the inputs'.
+
+    Raises:
+        ValueError: bad shapes, or concrete ``lb > ub``.
     """
+    _check_bounds(lb, ub)
+    return _solve(a, b, lb, ub, weights=weights, dual0=dual0, iterations=iterations, first=first, inner=inner, rho=rho, tolerance=tolerance, max_demand=max_demand, settle_tol=settle_tol, searched=searched, track_iterations=track_iterations, chunk=chunk)
+
+
+@functools.partial(jax.jit, static_argnames=("iterations", "first", "inner", "rho", "tolerance", "max_demand", "settle_tol", "searched", "track_iterations", "chunk"))
+def _solve(a, b, lb, ub, *, weights, dual0, iterations, first, inner, rho, tolerance, max_demand, settle_tol, searched, track_iterations, chunk) -> AllocationResult:
+    """:func:`solve` after the concrete checks (same arguments)."""
     a = jnp.asarray(a)
     dtype = jnp.result_type(a, b)
     if not jnp.issubdtype(dtype, jnp.floating):
@@ -214,7 +269,7 @@ def solve(
     args = [a, b, lb, ub, w] + ([] if dual0 is None else [jnp.asarray(dual0, dtype)])
     tails = [(3, n), (3,), (n,), (n,), (3,), (3,)]
     batch_shape = jnp.broadcast_shapes(*[x.shape[: x.ndim - len(t)] for x, t in zip(args, tails)])
-    a_i, b_i, lb_i, ub_i, w_i, *rest = [_to_internal(x, batch_shape, t) for x, t in zip(args, tails)]
+    a_i, b_i, lb_i, ub_i, w_i, *rest = [to_internal(x, batch_shape, t) for x, t in zip(args, tails)]
 
     # Normalize: rows by sqrt(w), columns to unit RMS norm, thrust by its largest bound.
     sw = jnp.sqrt(w_i)  # (3, Bw)
@@ -222,27 +277,33 @@ def solve(
     gamma = jnp.sqrt(jnp.mean(jnp.sum(a_w * a_w, axis=0), axis=0))  # (Ba,)
     gamma = jnp.where(gamma > 0, gamma, 1)
     a_n = a_w / gamma
-    ub_i = jnp.maximum(ub_i, lb_i)
+    nb = math.prod(batch_shape)
+    bounds_ok = jnp.broadcast_to(jnp.all(lb_i <= ub_i, axis=0), (nb,))
+    ub_i = jnp.maximum(ub_i, lb_i)  # traced lb > ub: the thruster sits at lb (flagged)
     u = jnp.max(jnp.maximum(jnp.abs(lb_i), jnp.abs(ub_i)), axis=0)
     u = jnp.where(u > 0, u, 1)
     lo, hi = lb_i / u, ub_i / u
 
-    nb = math.prod(batch_shape)
     finite = jnp.broadcast_to(jnp.all(jnp.isfinite(b_i), axis=0), (nb,))
     b_i = jnp.broadcast_to(b_i, (3, nb))
     b_safe = jnp.where(finite[None], b_i, 0)
     beta = sw * b_safe / (gamma * u)
     reach = jnp.sum(jnp.sqrt(jnp.sum(a_n * a_n, axis=0)), axis=0)  # >= radius of the reachable set
-    size = _norm(beta)
+    size = norm0(beta)
     limit = max_demand * reach
     beta = beta * jnp.where(size > limit, limit / jnp.where(size > 0, size, 1), 1)
 
+    # Cold guess; a warm start replaces it as the starting point (not as the
+    # centre of the first block) where it scores higher on that block's model.
+    cold = jnp.broadcast_to(_pinv_guess(a_n, beta), beta.shape)
     if rest:
-        lam0 = rest[0] * gamma / (u * sw)
-        lam0 = jnp.where(jnp.all(jnp.isfinite(lam0), axis=0)[None], lam0, 0)
+        warm = rest[0] * gamma / (u * sw)
+        warm = jnp.where(jnp.all(jnp.isfinite(warm), axis=0)[None], warm, cold)
+        warm = jnp.broadcast_to(warm, beta.shape)
+        better = proximal_model(a_n, beta, lo, hi, warm, cold, rho) >= proximal_model(a_n, beta, lo, hi, cold, cold, rho)
+        lam0 = jnp.where(better[None], warm, cold)
     else:
-        lam0 = _pinv_guess(a_n, beta)
-    lam0 = jnp.broadcast_to(lam0, beta.shape)
+        lam0 = cold
 
     kernel = functools.partial(
         dual_newton,
@@ -254,14 +315,16 @@ def solve(
         searched=searched,
         track=track_iterations,
     )
-    lam, z_n, used = _chunked(kernel, (a_n, beta, lo, hi, lam0), nb, chunk)
+    lam, z_n, used = chunked(lambda *x: kernel(*x[:5], centre0=x[5]), (a_n, beta, lo, hi, lam0, cold), nb, chunk)
+    converged = _certified(a_n, beta, jnp.clip(z_n, lo, hi), lo, hi, tolerance) | ~finite
+    converged = converged & bounds_ok
     x = jnp.clip(z_n * u, lb_i, ub_i)  # clip in N: the bounds hold exactly
     # a non-finite demand commands nothing: the least thrust the bounds allow
     x = jnp.where(finite[None], x, jnp.clip(jnp.zeros_like(x), lb_i, ub_i))
     lam = jnp.where(finite[None], lam, 0)
     wrench = jnp.sum(a_i * x[None], axis=1)
     residual = b_safe - wrench
-    rnorm = _norm(sw * residual)
+    rnorm = norm0(sw * residual)
     one_thruster = gamma * u  # weighted reach of a unit-RMS column at full thrust
     saturated = (rnorm > tolerance * one_thruster) | ~finite
     dual = lam * u * sw / gamma
@@ -274,44 +337,24 @@ def solve(
         finite_demand=finite,
         dual=dual,
         iterations=used,
+        converged=converged,
+        bounds_ok=bounds_ok,
     )
-    return jax.tree_util.tree_map(lambda leaf: _from_internal(leaf, batch_shape) if batch_shape else leaf[..., 0], out)
+    return jax.tree_util.tree_map(lambda leaf: from_internal(leaf, batch_shape) if batch_shape else leaf[..., 0], out)
 
 
-def _chunked(kernel, args, nb, chunk):
-    """Run ``kernel`` over the trailing batch axis in chunks of ``chunk`` problems.
-
-    A chunk's working set stays in cache; a whole large batch does not (measured:
-    about 1.5x faster at 65,536 problems). Arguments whose trailing axis is 1 are
-    shared by every chunk. The batch is padded to a whole number of chunks.
-    """
-    if chunk is None or nb <= chunk:
-        return kernel(*args)
-    count = -(-nb // chunk)
-    pad = count * chunk - nb
-
-    def split(x):
-        if x.shape[-1] == 1:
-            return None
-        x = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, pad)], mode="edge")
-        return jnp.moveaxis(x.reshape(x.shape[:-1] + (count, chunk)), -2, 0)
-
-    parts = [split(x) for x in args]
-    shared = [x if p is None else None for x, p in zip(args, parts)]
-
-    def one(chunk_args):
-        it = iter(chunk_args)
-        return kernel(*[x if x is not None else next(it) for x in shared])
-
-    outs = jax.lax.map(one, [p for p in parts if p is not None])
-    return tuple(jnp.moveaxis(o, 0, -2).reshape(o.shape[1:-1] + (count * chunk,))[..., :nb] for o in outs)
-
-
-def _norm(v):
-    """2-norm over axis 0, scaled so that huge entries do not overflow."""
-    big = jnp.max(jnp.abs(v), axis=0)
-    safe = jnp.where(big > 0, big, 1)
-    return big * jnp.sqrt(jnp.sum((v / safe) ** 2, axis=0))
+def _certified(a_n, beta, x_n, lo, hi, tolerance):
+    """Normalized certificate: the demand is met to ``tolerance`` (one thruster's
+    reach is 1 here), or the duality gap of the projection of ``beta`` onto the
+    reachable set at ``x_n`` (:func:`formation.allocation.dual_newton.optimality_gap`:
+    how far the set reaches beyond ``A x`` towards ``beta``, times ``|r|``) is within
+    ``tolerance |r|``. The wrench is then within ``sqrt(tolerance |r|)`` of the
+    closest reachable one, and ``x = clip(A' lam)`` is least-norm for its wrench."""
+    r = beta - jnp.sum(a_n * x_n[None], axis=1)
+    rn = norm0(r)
+    v = jnp.sum(a_n * r[:, None], axis=0)
+    gap = jnp.sum(jnp.maximum(v, 0) * (hi - x_n) + jnp.maximum(-v, 0) * (x_n - lo), axis=0)
+    return (rn <= tolerance) | (gap <= tolerance * rn)
 
 
 def _pinv_guess(a_n, beta):
@@ -324,7 +367,7 @@ def _pinv_guess(a_n, beta):
     return 2 * jnp.stack(cholesky_solve3(h, (beta[0], beta[1], beta[2])))
 
 
-def thrust_bounds(thrusters: ThrusterParams) -> tuple[jnp.ndarray, jnp.ndarray]:
+def thrust_bounds(thrusters: ThrusterParams) -> tuple[Float[Array, "*batch n"], Float[Array, "*batch n"]]:
     """Thrust bounds from a layout and its faults.
 
     Args:
@@ -341,7 +384,7 @@ def thrust_bounds(thrusters: ThrusterParams) -> tuple[jnp.ndarray, jnp.ndarray]:
     return lb, ub
 
 
-def allocate(thrusters: ThrusterParams, wrench_body, **kwargs) -> AllocationResult:
+def allocate(thrusters: ThrusterParams, wrench_body: Float[ArrayLike, "*batch 3"], **kwargs) -> AllocationResult:
     """Allocate a body-frame wrench demand with a slider's (nominal) thrusters.
 
     Args:
@@ -361,6 +404,7 @@ def allocate(thrusters: ThrusterParams, wrench_body, **kwargs) -> AllocationResu
 __all__ = [
     "AllocationResult",
     "DEFAULTS",
+    "MIN_TORQUE_ARM_M",
     "PAPER_FAST_F64",
     "allocate",
     "default_schedule",
