@@ -125,12 +125,17 @@ def main(args) -> None:
     configs = [("float32", jnp.float32, {}), ("float64", jnp.float64, {}), ("float64 fast", jnp.float64, PAPER_FAST_F64)]
     print(f"{'batch':>9} | {'dtype':>12} | {'compile s':>9} | {'solves/s':>12} | {'x piqp QP':>9} | {'x piqp ref':>10}")
     print("-" * 76)
+    headline = None
     for batch in batches:
         for name, dtype, kwargs in configs:
             repeats = 2 if batch >= 1_000_000 else (3 if args.quick else 7)
             compile_s, rate = jax_rate(a, probs, batch, dtype, repeats, sharding, kwargs)
             print(f"{batch:>9} | {name:>12} | {compile_s:9.2f} | {rate:12.0f} | {rate / qp_rate:9.1f} | {rate / ref_rate:10.1f}")
+            if batch == 4096 and name == "float32":
+                headline = rate / qp_rate
         sys.stdout.flush()
+    if headline is not None:
+        print(f"\nheadline (issue 15): float32 batch 4096 / qpsolvers+piqp loop of the paper's QP = {headline:.1f}x (target >= 100x)")
 
 
 if __name__ == "__main__":
