@@ -8,6 +8,7 @@ every timing ends with ``block_until_ready``; a rate is the best of several runs
     python benchmarks/bench_allocation.py            # full table, up to 1,000,000
     python benchmarks/bench_allocation.py --quick    # small batches, fewer repeats
     python benchmarks/bench_allocation.py --host-devices 2   # shard over 2 CPU devices
+    python benchmarks/bench_allocation.py --warm     # warm start vs cold (docs/allocation.md)
 
 Two piqp rates are measured: ``piqp QP`` is one call of the paper's QP per problem
 at piqp's default tolerances (the cheapest piqp loop; it cannot answer an
@@ -32,6 +33,7 @@ def _parse():
     p.add_argument("--quick", action="store_true", help="batches up to 4096, fewer repeats")
     p.add_argument("--host-devices", type=int, default=1, help="shard the batch over this many CPU devices")
     p.add_argument("--piqp-count", type=int, default=1000, help="problems in the piqp subset")
+    p.add_argument("--warm", action="store_true", help="only the warm-start table (settle steps, accuracy)")
     return p.parse_args()
 
 
@@ -103,10 +105,52 @@ def jax_rate(a, probs, batch, dtype, repeats, sharding, kwargs):
     return compile_s, batch / best
 
 
+def warm_table(a, trajectories=256, steps=100, seed=3) -> None:
+    """Warm (``dual0`` = previous step's dual) against cold on controller-like
+    demand trajectories: settle steps and thrust error against a 40-step float64 solve."""
+    rng = np.random.default_rng(seed)
+    t = 0.1 * np.arange(steps)
+    shape = (trajectories, 3, 3)
+    freq, phase = rng.uniform(0.05, 0.5, shape), rng.uniform(0, 2 * np.pi, shape)
+    amp = rng.uniform(0, 1.2, shape) * np.array([1, 1, 0.15])[None, :, None]
+    b = np.sum(amp[None] * np.sin(2 * np.pi * freq[None] * t[:, None, None, None] + phase[None]), axis=-1)
+    lb = np.zeros((trajectories, a.shape[1]))
+    ub = np.where(rng.random(lb.shape) < 0.1, 0.0, 0.7)
+    ref = [np.asarray(solve(a, b[k], lb, ub, iterations=40, first=20, searched=40).thrust_n) for k in range(steps)]
+    out = np.mean([np.asarray(solve(a, b[k], lb, ub).saturated) for k in range(steps)])
+    print(f"{trajectories} trajectories x {steps} steps, {out:.0%} of demands out of reach")
+    print(f"{'dtype':>8} | {'budget':>22} | {'start':>5} | {'settle mean':>11} | {'p99':>4} | {'max err N':>9} | {'p99.9 N':>8}")
+    for dtype, short in ((jnp.float32, dict(iterations=6, first=2, searched=2)), (jnp.float64, dict(iterations=8, first=4, searched=4))):
+        a_d, lb_d, ub_d = (jnp.asarray(v, dtype) for v in (a, lb, ub))
+        for budget in ({}, short):
+            cold_fn = jax.jit(lambda bb: solve(a_d, bb, lb_d, ub_d, track_iterations=True, **budget))
+            warm_fn = jax.jit(lambda bb, d0: solve(a_d, bb, lb_d, ub_d, dual0=d0, track_iterations=True, **budget))
+            stats = {"cold": ([], []), "warm": ([], [])}
+            dual = None
+            for k in range(steps):
+                bb = jnp.asarray(b[k], dtype)
+                cold = cold_fn(bb)
+                warm = cold if dual is None else warm_fn(bb, dual)
+                dual = warm.dual
+                if k:
+                    for key, r in (("cold", cold), ("warm", warm)):
+                        stats[key][0].append(np.asarray(r.iterations))
+                        stats[key][1].append(np.abs(np.asarray(r.thrust_n, np.float64) - ref[k]).max(-1))
+            for key, (its, errs) in stats.items():
+                its, errs = np.concatenate(its), np.concatenate(errs)
+                name = "default" if not budget else "/".join(str(budget[k]) for k in ("iterations", "first", "searched"))
+                print(f"{jnp.dtype(dtype).name:>8} | {name:>22} | {key:>5} | {its.mean():11.2f} | {np.quantile(its, 0.99):4.0f} | "
+                      f"{errs.max():9.1e} | {np.quantile(errs, 0.999):8.1e}")
+            sys.stdout.flush()
+
+
 def main(args) -> None:
     thrusters = paper_thrusters(jnp.float64)
     a = np.asarray(nominal_wrench_matrix(thrusters))
     w = np.asarray(default_weights(a))
+    if args.warm:
+        warm_table(a)
+        return
     probs = random_problems(a, 0.7, w, 65_536, seed=SEED)
     batches = (1, 16, 256, 4096) if args.quick else (1, 16, 256, 4096, 65_536, 1_000_000)
     sharding = None
