@@ -30,7 +30,7 @@ import time
 
 def _parse():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="batches up to 4096, fewer repeats")
+    p.add_argument("--quick", action="store_true", help="batches 256 and 4096, fewer repeats")
     p.add_argument("--host-devices", type=int, default=1, help="shard the batch over this many CPU devices")
     p.add_argument("--piqp-count", type=int, default=1000, help="problems in the piqp subset")
     p.add_argument("--warm", action="store_true", help="only the warm-start table (settle steps, accuracy)")
@@ -69,24 +69,26 @@ def _cpu_name() -> str:
 
 
 def piqp_rates(a, w, probs, count):
-    """(paper-QP rate, reference rate) in solves per second, one problem at a time."""
+    """(paper-QP rate, reference rate, paper-QP rate by CPU time) in solves per
+    second, one problem at a time."""
     n = a.shape[1]
     reach = np.where(probs.reachable)[0][:count]
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for i in reach:
         qpsolvers.solve_qp(np.eye(n), np.zeros(n), A=a, b=probs.b[i], lb=probs.lb[i], ub=probs.ub[i], solver="piqp")
     qp_rate = len(reach) / (time.perf_counter() - t)
+    qp_cpu_rate = len(reach) / (time.process_time() - c)
     idx = np.arange(min(count, len(probs.b)))
     idx = np.concatenate([idx[: len(idx) // 2], len(probs.b) - 1 - idx[: len(idx) - len(idx) // 2]])  # both halves
     t = time.perf_counter()
     for i in idx:
         solve_reference(a, probs.b[i], probs.lb[i], probs.ub[i], weights=w)
     ref_rate = len(idx) / (time.perf_counter() - t)
-    return qp_rate, ref_rate
+    return qp_rate, ref_rate, qp_cpu_rate
 
 
 def jax_rate(a, probs, batch, dtype, repeats, sharding, kwargs):
-    """(compile seconds, solves per second) for one batch size."""
+    """(compile seconds, solves per second by wall clock, by CPU time) for one batch size."""
     reps = -(-batch // len(probs.b))
     take = lambda v: np.tile(v, (reps,) + (1,) * (v.ndim - 1))[:batch]  # noqa: E731
     args = [jnp.asarray(take(v), dtype) for v in (probs.b, probs.lb, probs.ub)]
@@ -97,12 +99,13 @@ def jax_rate(a, probs, batch, dtype, repeats, sharding, kwargs):
     t = time.perf_counter()
     fn(*args).block_until_ready()
     compile_s = time.perf_counter() - t
-    best = float("inf")
+    best = best_cpu = float("inf")
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn(*args).block_until_ready()
         best = min(best, time.perf_counter() - t)
-    return compile_s, batch / best
+        best_cpu = min(best_cpu, time.process_time() - c)
+    return compile_s, batch / best, batch / best_cpu
 
 
 def warm_table(a, trajectories=256, steps=100, seed=3) -> None:
@@ -152,7 +155,7 @@ def main(args) -> None:
         warm_table(a)
         return
     probs = random_problems(a, 0.7, w, 65_536, seed=SEED)
-    batches = (1, 16, 256, 4096) if args.quick else (1, 16, 256, 4096, 65_536, 1_000_000)
+    batches = (256, 4096) if args.quick else (1, 16, 256, 4096, 65_536, 1_000_000)
     sharding = None
     if len(jax.devices()) > 1:
         from jax.sharding import Mesh, NamedSharding, PartitionSpec
@@ -162,24 +165,26 @@ def main(args) -> None:
     print(f"machine: {os.cpu_count()}-core CPU, {_cpu_name()}; jax {jax.__version__}, "
           f"{len(jax.devices())} device(s); load average {os.getloadavg()[0]:.1f}")
     count = 200 if args.quick else args.piqp_count
-    qp_rate, ref_rate = piqp_rates(a, w, probs, count)
+    qp_rate, ref_rate, qp_cpu_rate = piqp_rates(a, w, probs, count)
     print(f"piqp QP  (qpsolvers, paper's QP, default tolerances, {count} reachable): {qp_rate:10.0f} solves/s")
     print(f"piqp ref (solve_reference, two-phase, tight tolerances, {count} mixed):   {ref_rate:10.0f} solves/s")
+    print(f"piqp QP by CPU time (the column 'cpu x QP'; load-independent):            {qp_cpu_rate:10.0f} solves/s")
     print()
     configs = [("float32", jnp.float32, {}), ("float64", jnp.float64, {}), ("float64 fast", jnp.float64, PAPER_FAST_F64)]
-    print(f"{'batch':>9} | {'dtype':>12} | {'compile s':>9} | {'solves/s':>12} | {'x piqp QP':>9} | {'x piqp ref':>10}")
-    print("-" * 76)
+    print(f"{'batch':>9} | {'dtype':>12} | {'compile s':>9} | {'solves/s':>12} | {'x piqp QP':>9} | {'x piqp ref':>10} | {'cpu x QP':>8}")
+    print("-" * 87)
     headline = None
     for batch in batches:
         for name, dtype, kwargs in configs:
             repeats = 2 if batch >= 1_000_000 else (3 if args.quick else 7)
-            compile_s, rate = jax_rate(a, probs, batch, dtype, repeats, sharding, kwargs)
-            print(f"{batch:>9} | {name:>12} | {compile_s:9.2f} | {rate:12.0f} | {rate / qp_rate:9.1f} | {rate / ref_rate:10.1f}")
+            compile_s, rate, cpu_rate = jax_rate(a, probs, batch, dtype, repeats, sharding, kwargs)
+            print(f"{batch:>9} | {name:>12} | {compile_s:9.2f} | {rate:12.0f} | {rate / qp_rate:9.1f} | {rate / ref_rate:10.1f} | {cpu_rate / qp_cpu_rate:8.1f}")
             if batch == 4096 and name == "float32":
-                headline = rate / qp_rate
+                headline = (rate / qp_rate, cpu_rate / qp_cpu_rate)
         sys.stdout.flush()
     if headline is not None:
-        print(f"\nheadline (issue 15): float32 batch 4096 / qpsolvers+piqp loop of the paper's QP = {headline:.1f}x (target >= 100x)")
+        print(f"\nheadline (issue 15): float32 batch 4096 / qpsolvers+piqp loop of the paper's QP = {headline[0]:.1f}x wall clock, "
+              f"{headline[1]:.1f}x CPU time (target >= 100x)")
 
 
 if __name__ == "__main__":

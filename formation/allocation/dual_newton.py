@@ -18,7 +18,10 @@ proximal model ``g(lam) - |lam - centre|^2 / (2 rho)``: a semismooth Newton
 direction from the 3 x 3 system ``(A D A' + I / rho) d = b - A x - (lam - centre) / rho``
 (``D`` flags the thrusters strictly inside their bounds; unrolled Cholesky), then
 the *exact* maximizer along ``d`` (the model's derivative along ``d`` is piecewise
-linear with at most ``2 N`` kinks; all are evaluated at once, no sort). With the
+linear with at most ``2 N`` kinks; all are evaluated at once, no sort; the search
+is carried out in units of ``|d|`` so that a demand of 1e-30 does not underflow
+float32). ``D`` is the derivative of ``clip`` as autodiff sees it (1/2 on a bound),
+so derivatives through the iterations stay finite at ties (zero demand). With the
 centre fixed this is the elastic problem ``min x'x/2 + rho |s|^2/2, A x + s = b``,
 strongly concave in ``lam``, so Newton with exact line search converges; moving the
 centre to the iterate (an augmented-Lagrangian / proximal-point update) removes the
@@ -82,21 +85,14 @@ def cholesky_solve3(h: tuple, r: tuple) -> tuple:
     return d0, d1, d2
 
 
-def clip_slope(z, lo, hi):
-    """``d clip(z, lo, hi) / dz`` as JAX differentiates ``jnp.clip``: 1 inside, 0
-    outside, 1/2 at a bound (1/4 when ``lo = hi = z``).
-
-    The Newton matrix ``A D A'`` uses this ``D``, so it is the exact Jacobian of the
-    thrusts that autodiff sees. That matters at ties: at zero demand every thrust
-    sits exactly on its bound (``z = lo = 0``), and a ``D`` of zeros there (where
-    autodiff sees 1/2) made the derivative through the iterations grow by about
-    ``rho`` a step, to 1e70. With it, the derivative at ``b = 0`` is the average of
-    the one-sided ones (``A J = I``: the wrench follows the demand).
-    """
-    above = jnp.where(z > lo, 1.0, jnp.where(z == lo, 0.5, 0.0))
-    m = jnp.maximum(z, lo)
-    below = jnp.where(m < hi, 1.0, jnp.where(m == hi, 0.5, 0.0))
-    return (above * below).astype(jnp.result_type(z))
+# The Newton matrix ``A D A'`` uses ``D_k = d clip(z_k, lo_k, hi_k) / dz_k`` as JAX
+# differentiates ``jnp.clip``: 1 inside, 0 outside, 1/2 exactly on a bound (JAX's
+# 1/4 at ``lo = hi = z`` is taken as 1/2: a fixed thruster, measure zero). So it is
+# the Jacobian of the thrusts that autodiff sees. That matters at ties: at zero
+# demand every thrust sits exactly on its bound (``z = lo = 0``), and a ``D`` of
+# zeros there (where autodiff sees 1/2) made the derivative through the iterations
+# grow by about ``rho`` a step, to 1e70. With it, the derivative at ``b = 0`` is the
+# average of the one-sided ones (``A J = I``: the wrench follows the demand).
 
 
 def _dot3(col, v):
@@ -193,16 +189,18 @@ def exact_step(z, q, qh, lo, hi, slope, prox):
     return alpha_lo + jnp.maximum(psi_lo, 0) / slope_lo
 
 
-def guarded_step(z, q, qh, lo, hi, slope, prox):
+def guarded_step(z, q, qh, lo, hi, slope, prox, inv_size):
     """Cheap step for the augmented-Lagrangian blocks: the full Newton step unless it
     overshoots the maximizer along ``d``, else the root of the chord of ``psi`` on
-    ``[0, 1]`` (same arguments and scaling as :func:`exact_step`; ``O(N)`` instead of
-    ``O(N^2)``).
+    ``[0, 1]`` (same arguments and scaling as :func:`exact_step`, and ``inv_size =
+    1 / |d|``; ``O(N)`` instead of ``O(N^2)``).
     """
-    enter, leave, s = _ray(z, q, qh, lo, hi)
+    # psi(1) = slope - prox - sum_k qh_k (clip(z_k + q_k) - x_k) / |d|, with
+    # |d| = q_k / qh_k (no division per thruster; x_k = clip(z_k))
     psi1 = slope - prox
     for k in range(len(z)):
-        psi1 = psi1 - s[k] * (jnp.clip(1, enter[k], leave[k]) - jnp.clip(0, enter[k], leave[k]))
+        moved = jnp.clip(z[k] + q[k], lo[k], hi[k]) - jnp.clip(z[k], lo[k], hi[k])
+        psi1 = psi1 - qh[k] * moved * inv_size
     drop = slope - psi1
     chord = jnp.where(drop > 0, slope / jnp.where(drop > 0, drop, 1), 1)
     return jnp.where(psi1 >= 0, 1, jnp.clip(chord, 0, 1))
@@ -265,6 +263,7 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
     lo_k = [lo[k] for k in range(n)]
     hi_k = [hi[k] for k in range(n)]
     inv_rho = jnp.asarray(1.0 / rho, dtype)
+    one, half, zero = (jnp.asarray(v, dtype) for v in (1.0, 0.5, 0.0))
 
     def thrusts(lam):
         z = [_dot3(c, lam) for c in cols]
@@ -287,8 +286,11 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
         h = [jnp.zeros(batch, dtype) + (inv_rho if m in (0, 3, 5) else 0) for m in range(6)]
         for k in range(n):
             gp = [gp[j] - cols[k][j] * x[k] for j in range(3)]
-            slope_k = clip_slope(z[k], lo_k[k], hi_k[k])
-            h = [h[m] + slope_k * grams[k][m] for m in range(6)]
+            # D_k = d clip / dz: 1 inside, 1/2 on a bound (see above), 0 outside
+            free = (z[k] > lo_k[k]) & (z[k] < hi_k[k])
+            tie = (z[k] == lo_k[k]) | (z[k] == hi_k[k])
+            dk = jnp.where(free, one, jnp.where(tie, half, zero))
+            h = [h[m] + dk * grams[k][m] for m in range(6)]
         d = cholesky_solve3(tuple(h), tuple(gp))
         # Line search in units of |d|: |d|^2 underflows float32 for tiny demands.
         size = safe_norm3(d)
@@ -298,9 +300,12 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
         q = [_dot3(c, d) for c in cols]
         qh = [_dot3(c, dh) for c in cols]
         slope = (dh[0] * gp[0] + dh[1] * gp[1] + dh[2] * gp[2]) * inv_size
-        step = exact_step if search else guarded_step
+        if search:
+            alpha = exact_step(z, q, qh, lo_k, hi_k, slope, inv_rho)
+        else:
+            alpha = guarded_step(z, q, qh, lo_k, hi_k, slope, inv_rho, inv_size)
         # d = 0 (converged): alpha = 1, a constant, so derivatives flow through d.
-        alpha = jnp.where(moving, step(z, q, qh, lo_k, hi_k, slope, inv_rho), 1)
+        alpha = jnp.where(moving, alpha, 1)
         lam = tuple(lam[j] + alpha * d[j] for j in range(3))
         return lam, centre, (tuple(x) if track else x_prev), used
 

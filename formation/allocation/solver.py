@@ -115,7 +115,7 @@ class AllocationResult:
             concrete ones raise).
     """
 
-    thrust_n: Float[Array, "*batch n"]
+    thrust_n: Float[Array, "*batch thrusters"]
     wrench: Float[Array, "*batch 3"]
     residual: Float[Array, "*batch 3"]
     residual_norm: Float[Array, "*batch"]
@@ -127,7 +127,7 @@ class AllocationResult:
     bounds_ok: Bool[Array, "*batch"]
 
 
-def default_weights(a: Float[ArrayLike, "*batch 3 n"]) -> Float[Array, "*batch 3"]:
+def default_weights(a: Float[ArrayLike, "*batch 3 thrusters"]) -> Float[Array, "*batch 3"]:
     """``(1, 1, 1 / L^2)`` with ``L`` the RMS torque arm of the columns of ``a``.
 
     Args:
@@ -170,10 +170,10 @@ def _check_bounds(lb, ub) -> None:
 
 
 def solve(
-    a: Float[ArrayLike, "*batch 3 n"],
+    a: Float[ArrayLike, "*batch 3 thrusters"],
     b: Float[ArrayLike, "*batch 3"],
-    lb: Float[ArrayLike, "*batch n"] | float,
-    ub: Float[ArrayLike, "*batch n"] | float,
+    lb: Float[ArrayLike, "*batch thrusters"] | float,
+    ub: Float[ArrayLike, "*batch thrusters"] | float,
     *,
     weights: Float[ArrayLike, "*batch 3"] | None = None,
     dual0: Float[ArrayLike, "*batch 3"] | None = None,
@@ -367,7 +367,7 @@ def _pinv_guess(a_n, beta):
     return 2 * jnp.stack(cholesky_solve3(h, (beta[0], beta[1], beta[2])))
 
 
-def thrust_bounds(thrusters: ThrusterParams) -> tuple[Float[Array, "*batch n"], Float[Array, "*batch n"]]:
+def thrust_bounds(thrusters: ThrusterParams) -> tuple[Float[Array, "*batch thrusters"], Float[Array, "*batch thrusters"]]:
     """Thrust bounds from a layout and its faults.
 
     Args:

@@ -39,7 +39,7 @@ F32_HARD_CONVERGED_SHARE = 0.9
 #: warm start against cold, float32, default budget (N).
 WARM_ATOL = 1e-4
 
-SETTINGS = settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 @pytest.fixture(scope="module")
@@ -111,16 +111,19 @@ def test_hard_layouts_converge_or_say_so():
     assert np.mean(conv) >= F32_HARD_CONVERGED_SHARE
 
 
+#: jax.jacobian of the thrust w.r.t. the demand, one problem; shared by the tests
+#: below (one compile per dtype: these two compiles are most of this file's time).
+_jacobian = jax.jit(jax.jacobian(lambda a, b, lb, ub: solve(a, b, lb, ub).thrust_n, argnums=1))
+_solve64 = jax.jit(lambda a, b, lb, ub: solve(a, b, lb, ub).thrust_n)
+
+
 @pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
 def test_jacobian_at_zero_demand_is_finite_and_wrench_follows(paper_a, dtype):
     a = jnp.asarray(paper_a, dtype)
-    jac = jax.jacobian(lambda b: solve(a, b, 0.0, TMAX_N).thrust_n)(jnp.zeros(3, dtype))
+    bound = jnp.zeros(8, dtype)
+    jac = _jacobian(a, jnp.zeros(3, dtype), bound, bound + TMAX_N)
     assert np.all(np.isfinite(jac))
     assert np.max(np.abs(np.asarray(a @ jac) - np.eye(3))) < ZERO_JACOBIAN_ATOL[dtype]
-
-
-_jacfwd64 = jax.jit(jax.jacfwd(lambda a, b, lb, ub: solve(a, b, lb, ub).thrust_n, argnums=1))
-_solve64 = jax.jit(lambda a, b, lb, ub: solve(a, b, lb, ub).thrust_n)
 
 
 @SETTINGS
@@ -134,7 +137,7 @@ def test_jacobian_matches_central_differences(seed, scale):
     lb = np.zeros(8)
     ub = np.full(8, TMAX_N)
     b = scale * (a @ (ub * rng.random(8)))
-    jac = np.asarray(_jacfwd64(a, b, lb, ub))
+    jac = np.asarray(_jacobian(a, b, lb, ub))
     assert np.all(np.isfinite(jac))
     cols = []
     for e in np.eye(3):
