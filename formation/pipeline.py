@@ -15,8 +15,10 @@ A control step is ``sense -> act -> world.step -> timeline.step``:
 
 Promises:
 
-* :func:`formation.rollout.rollout` flies ``perceive -> act -> advance`` (its
-  :func:`control_step`); :meth:`formation.env.FormationEnv.step` is
+* :func:`formation.rollout.rollout` flies ``perceive -> act -> advance`` with
+  the controllers' state carried (:func:`control_step_stateful`; the same step
+  as :func:`control_step`, whose :func:`act` starts every stateful controller
+  afresh each step: no filter memory, no integral); :meth:`formation.env.FormationEnv.step` is
   ``advance`` from the agents' actions (as thruster magnitudes) followed by
   ``perceive`` for the next observation. There is no other place that says
   what a step is; ``tests/test_pipeline.py`` flies the two against each other.
@@ -89,6 +91,48 @@ def act(scenario: Scenario, run: RunParams, obs: world.Observation, ctx: PolicyC
     return jnp.where(live, command, NO_MOTION if motion else 0.0)
 
 
+def init_controller_state(scenario: Scenario, run: RunParams, *, dtype=jnp.float32) -> tuple:
+    """The controllers' state at the start of a run: one entry per controller of
+    the plan, batched over agents (``None`` for a stateless controller;
+    ``docs/policies.md``, "Controller state")."""
+    pl = plan(scenario)
+    a = scenario.n_agents
+    out = []
+    for u, spec in enumerate(pl.controllers):
+        policy = POLICIES[spec.policy]
+        out.append(jax.vmap(lambda _, p=policy, g=run.gains[u]: p.init(g, a, dtype))(jnp.arange(a)) if policy.stateful else None)
+    return tuple(out)
+
+
+def act_stateful(
+    scenario: Scenario, run: RunParams, obs: world.Observation, ctx: PolicyContext, tl: timeline.TimelineState, cstate: tuple, *, dtype=jnp.float32
+):
+    """:func:`act` carrying the controllers' state (:func:`init_controller_state`):
+    a stateful controller's state advances only for the agents that fly it in
+    the active phase while the run goes on. Returns ``(command, state)``."""
+    pl = plan(scenario)
+    a, n_phases = scenario.n_agents, len(scenario.phases)
+    motion = pl.output == "motion"
+    assignment = jnp.asarray(pl.assignment, jnp.int32)  # (P, A)
+    phase = jnp.minimum(tl.phase, n_phases - 1)
+    live = tl.phase < n_phases
+    outs, states = [], []
+    for u, spec in enumerate(pl.controllers):
+        policy = POLICIES[spec.policy]
+        if policy.stateful:
+            out, cs2 = jax.vmap(policy.step, in_axes=(None, 0, 0, 0))(run.gains[u], obs, ctx, cstate[u])
+            mine = live & (assignment[phase] == u)  # (A,)
+            states.append(jax.tree.map(lambda n, o: jnp.where(mine.reshape((a,) + (1,) * (n.ndim - 1)), n, o), cs2, cstate[u]))
+        else:
+            out = jax.vmap(policy.act, in_axes=(None, 0, 0))(run.gains[u], obs, ctx)
+            states.append(cstate[u])
+        if policy.name == "idle" and motion:
+            out = jnp.full((a,), NO_MOTION, jnp.int32)
+        outs.append(out.astype(jnp.int32) if motion else out.astype(dtype))
+    command = jnp.stack(outs)[assignment[phase], jnp.arange(a)]
+    return jnp.where(live, command, NO_MOTION if motion else 0.0), tuple(states)
+
+
 def advance(
     scenario: Scenario,
     wp: world.WorldParams,
@@ -132,3 +176,19 @@ def control_step(
     command = act(scenario, run, obs, ctx, tl, dtype=dtype)
     ws2, tl2, events, verdict = advance(scenario, wp, ws, tl, command, kind=plan(scenario).output, key=k_step)
     return command, ws2, tl2, events, verdict
+
+
+def control_step_stateful(
+    scenario: Scenario, wp: world.WorldParams, ws: world.WorldState, tl: timeline.TimelineState, run: RunParams, cstate: tuple,
+    *, key: Key, dtype=jnp.float32,
+):
+    """:func:`control_step` carrying the controllers' state (the rollout's step).
+
+    Returns:
+        ``(command, world state, timeline, events, verdict, controller state)`` after the step.
+    """
+    k_sense, k_step = jax.random.split(key)
+    obs, ctx = perceive(scenario, wp, ws, tl, key=k_sense)
+    command, cstate2 = act_stateful(scenario, run, obs, ctx, tl, cstate, dtype=dtype)
+    ws2, tl2, events, verdict = advance(scenario, wp, ws, tl, command, kind=plan(scenario).output, key=k_step)
+    return command, ws2, tl2, events, verdict, cstate2

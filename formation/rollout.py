@@ -104,6 +104,7 @@ def rollout(scenario: Scenario, key: Key, *, record: bool = False, dtype=jnp.flo
     n_phases, a = len(scenario.phases), scenario.n_agents
 
     carry0 = dict(
+        cs=pipeline.init_controller_state(scenario, run, dtype=dtype),
         ws=ws0,
         tl=timeline.init(scenario, wp, ws0),
         end_time=jnp.asarray(scenario.duration_s, dtype),
@@ -114,9 +115,12 @@ def rollout(scenario: Scenario, key: Key, *, record: bool = False, dtype=jnp.flo
     def body(c, k):
         ws, tl = c["ws"], c["tl"]
         live = tl.phase < n_phases
-        command, ws2, tl2, ev, verdict = pipeline.control_step(scenario, wp, ws, tl, run, key=jax.random.fold_in(k_fly, k), dtype=dtype)
+        command, ws2, tl2, ev, verdict, cs2 = pipeline.control_step_stateful(
+            scenario, wp, ws, tl, run, c["cs"], key=jax.random.fold_in(k_fly, k), dtype=dtype
+        )
         now = ws2.time_s
         c2 = dict(
+            cs=cs2,
             ws=ws2,
             tl=tl2,
             end_time=jnp.where(verdict.ended, now, c["end_time"]),

@@ -54,6 +54,12 @@ class Policy:
             ``control_dt_s``, ``n_steps`` and ``dtype``.
         validate: optional ``validate(where, gains)`` for checks across gains
             (raise with ``where.key(name).fail(value, message)``).
+        init: stateful controllers only: ``init(gains, n_agents, dtype)`` -> one
+            agent's controller state (a pytree: a filter, an integrator), carried
+            by the rollout from step to step.
+        step: stateful controllers only: ``step(gains, obs, ctx, state) ->
+            (output, state)``; ``act`` is then ``step`` from a fresh ``init``.
+            Their gains carry ``control_dt_s`` (added by :meth:`arrays`).
     """
 
     name: str
@@ -63,12 +69,21 @@ class Policy:
     act: Callable[..., Any]
     prepare: Callable[[dict, dict], dict] | None = None
     validate: Callable[..., None] | None = None
+    init: Callable[..., Any] | None = None
+    step: Callable[..., Any] | None = None
+
+    @property
+    def stateful(self) -> bool:
+        return self.step is not None
 
     def arrays(self, gains: dict, info: dict) -> dict:
         if self.prepare is not None:
-            return self.prepare(gains, info)
-        dtype = info["dtype"]
-        return {k: jnp.asarray(v, dtype) for k, v in gains.items()}
+            out = self.prepare(gains, info)
+        else:
+            out = {k: jnp.asarray(v, info["dtype"]) for k, v in gains.items()}
+        if self.stateful:
+            out = {**out, "control_dt_s": jnp.asarray(info["control_dt_s"], info["dtype"])}
+        return out
 
 
 # --- nominal design model: what a controller assumes (not the dispersed truth)

@@ -9,12 +9,22 @@ is used only to look up the formation offset of that neighbour.
 Formation keeping needs the agent's own heading (to rotate the offsets into
 its body axes) and, with ``k_anchor > 0``, its own pose (to pin the formation
 to the table); rendezvous needs neither. The attitude loops use the own gyro.
+
+Both are stateful: they act on the Kalman-filtered observation of
+:mod:`formation.controllers.estimator` (gain ``estimator``; it coasts a
+neighbour through dropouts). Formation keeping integrates the error it acts on
+(``k_relative e_rel + k_anchor e_abs``) and adds ``integral_rate_1_s`` times the
+integral (PID, clipped to ``max_integral_accel_m_s2``, only inside
+``integral_zone_m``): a table tilt pushes every slider alike, which the relative
+loop cannot see and the anchor alone leaves as ``g tilt / k_anchor`` (0.2 m at
+1 mrad with ``k_anchor = 0.05``).
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
+from formation.controllers import estimator
 from formation.controllers.base import Gain, Policy, attitude_torque, clip_norm, common_limits, rot, saturate_wrench, to_body, to_inertial
 
 
@@ -24,7 +34,11 @@ def _mean_over(mask, values):
     return jnp.sum(w[:, None] * values, axis=0) / n, jnp.sum(w) > 0
 
 
-def rendezvous_act(gains, obs, ctx):
+def _rendezvous(gains, obs, ctx, extra, est):
+    return _rendezvous_raw(gains, obs, ctx), extra
+
+
+def _rendezvous_raw(gains, obs, ctx):
     rho = obs.neighbour_position_m  # (K, 2) body axes of self
     nu = obs.neighbour_velocity_m_s
     dist = jnp.sqrt(jnp.sum(rho * rho, axis=-1) + 1e-12)
@@ -43,7 +57,7 @@ def rendezvous_act(gains, obs, ctx):
     return jnp.where(ctx.active, w, 0.0)
 
 
-def formation_act(gains, obs, ctx):
+def _formation(gains, obs, ctx, integ, est):
     theta = obs.pose[2]
     r_i = rot(theta)
     idx = jnp.clip(obs.neighbour_index, 0, None)
@@ -73,14 +87,25 @@ def formation_act(gains, obs, ctx):
         kv * (e_abs_v + clip_norm((jnp.maximum(k_anchor, 1e-6) / kv) * e_abs, gains["max_speed_m_s"])),
         0.0,
     )
-    a = a + ctx.ref_accel[:2]
+    # Integral action on the error the loops act on (anti-windup: zone and clip).
+    e_int = jnp.where(any_seen, gains["k_relative"] * e_rel, 0.0) + jnp.where((k_anchor > 0) | ~any_seen, k_anchor * e_abs, 0.0)
+    e_big = jnp.maximum(jnp.sqrt(jnp.sum(e_abs * e_abs)), jnp.where(any_seen, jnp.sqrt(jnp.sum(e_rel * e_rel)), 0.0))
+    inside = ctx.active & (e_big < gains["integral_zone_m"])
+    lam = gains["integral_rate_1_s"]
+    lim = gains["max_integral_accel_m_s2"] / jnp.maximum(lam, 1e-12)
+    integ = integ.at[:2].set(jnp.where(inside, jnp.clip(integ[:2] + gains["control_dt_s"] * e_int, -lim, lim), integ[:2]))
+    a = a + ctx.ref_accel[:2] + lam * integ[:2]
     force = to_body(theta, gains["mass_kg"] * a)
     torque = attitude_torque(
         gains, theta, obs.velocity[2], ctx.ref_pose[2], ctx.ref_velocity[2], ctx.ref_accel[2],
         gains["heading_omega_rad_s"], 1.0, gains["max_yaw_rate_rad_s"],
     )
     w = saturate_wrench(gains, force, torque)
-    return jnp.where(ctx.active, w, 0.0)
+    return jnp.where(ctx.active, w, 0.0), integ
+
+
+rendezvous_init, rendezvous_step, rendezvous_act = estimator.stateful(_rendezvous)
+formation_init, formation_step, formation_act = estimator.stateful(_formation)
 
 
 CONSENSUS_RENDEZVOUS = Policy(
@@ -93,9 +118,12 @@ CONSENSUS_RENDEZVOUS = Policy(
         "spacing_m": Gain(0.5, "rest length of each neighbour spring, m (> 2 radii keeps the discs apart)", lo=0.0),
         "max_speed_m_s": Gain(0.12, "largest closing speed the position loop asks for, m/s", lo=0.0, lo_open=True),
         "k_yaw_rate": Gain(1.0, "yaw-rate damping (own gyro), 1/s", lo=0.0),
+        **estimator.gains(),
         **common_limits(),
     },
     act=rendezvous_act,
+    init=rendezvous_init,
+    step=rendezvous_step,
 )
 
 FORMATION_CONSENSUS = Policy(
@@ -110,7 +138,13 @@ FORMATION_CONSENSUS = Policy(
         "max_speed_m_s": Gain(0.15, "largest closing speed the position loops ask for, m/s", lo=0.0, lo_open=True),
         "heading_omega_rad_s": Gain(1.0, "heading natural frequency (critically damped), rad/s", lo=0.0, lo_open=True),
         "max_yaw_rate_rad_s": Gain(0.5, "largest yaw rate on the way, rad/s", lo=0.0, lo_open=True),
+        "integral_rate_1_s": Gain(0.1, "integral gain over the position gains, 1/s (Routh: below k_velocity); 0: no integral action", lo=0.0),
+        "integral_zone_m": Gain(0.3, "the integrator runs only while the slot errors are below this, m", lo=0.0),
+        "max_integral_accel_m_s2": Gain(0.02, "largest acceleration of the integral term, m/s^2 (2 mrad of tilt)", lo=0.0),
+        **estimator.gains(),
         **common_limits(),
     },
     act=formation_act,
+    init=formation_init,
+    step=formation_step,
 )

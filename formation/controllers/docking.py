@@ -16,14 +16,21 @@ corridor_slope d`` and the heading error below ``corridor_heading_rad``), an
 axial speed ``-max(contact_speed, min(max_speed, k_axial d))``; outside the
 corridor it stops closing (and backs off to ``hold_distance_m`` if nearer). A velocity
 loop (gain ``k_velocity``) turns the speed error into a force. The heading loop
-turns ``u(a_c)`` onto ``-n``. ``g`` changes at ``-nu`` (the chaser's rotation is
-neglected: the heading loop keeps it small).
+turns ``u(a_c)`` onto ``-n``. The port tracks a moving, rotating target: with the target's yaw rate ``w_t``
+(own gyro plus the Kalman filter's relative-heading rate,
+:mod:`formation.controllers.estimator`) and the own rate ``w_c``, the gap
+changes at ``g' = -nu + w_c r_c perp(u(a_c)) - w_t r_t perp(n)`` and the desired
+``g'`` carries the port frame's rotation ``w_t perp(g)`` as feedforward; the
+heading loop damps the rate relative to the target (reference rate ``w_t``), so
+a spinning port leaves no steady heading lag (the stateless loop left
+``2 zeta w_t / omega``: 0.1 rad at 3 deg/s, the whole heading corridor).
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
+from formation.controllers import estimator
 from formation.controllers.base import Gain, Policy, attitude_torque, clip_norm, common_limits, saturate_wrench, wrap
 from formation.params import PAPER_DIAMETER_M
 
@@ -32,7 +39,11 @@ def _u(a):
     return jnp.stack([jnp.cos(a), jnp.sin(a)])
 
 
-def docking_act(gains, obs, ctx):
+def _perp(v):
+    return jnp.stack([-v[1], v[0]])
+
+
+def _docking(gains, obs, ctx, extra, est):
     slot = obs.neighbour_mask & (obs.neighbour_index == ctx.partner)
     seen = jnp.any(slot)
     w = slot.astype(obs.neighbour_position_m.dtype)
@@ -56,13 +67,21 @@ def docking_act(gains, obs, ctx):
     v_hold = jnp.clip(gains["k_axial"] * (gains["hold_distance_m"] - d_ax), 0.0, gains["max_speed_m_s"])
     v_ax = jnp.where(corridor, -v_close, v_hold)
     v_lat = -jnp.clip(gains["k_lateral"] * d_lat, -gains["max_speed_m_s"], gains["max_speed_m_s"])
-    gdot_des = v_ax * n + v_lat * n_perp
-    gdot = -nu
+    # Target yaw rate: own gyro + the filtered relative-heading rate (0 if the
+    # partner was never seen; feedforward_rate = 0 turns the port tracking off).
+    ff = gains["feedforward_rate"]
+    w_c = obs.velocity[2]
+    w_t = ff * (w_c + est.rel_x[jnp.clip(ctx.partner, 0, None), 2, 1])
+    gdot_des = v_ax * n + v_lat * n_perp + w_t * _perp(gap)
+    gdot = -nu + ff * (w_c * r_port * _perp(_u(ctx.port_angle_rad)) - w_t * r_port * _perp(n))
     a = gains["k_velocity"] * (gdot_des - gdot)
     force = clip_norm(gains["mass_kg"] * a, gains["max_force_n"])
-    torque = attitude_torque(gains, e_head, obs.velocity[2], 0.0, 0.0, 0.0, gains["heading_omega_rad_s"], 1.0, gains["max_yaw_rate_rad_s"])
+    torque = attitude_torque(gains, e_head, w_c, 0.0, w_t, 0.0, gains["heading_omega_rad_s"], 1.0, gains["max_yaw_rate_rad_s"])
     wrench = saturate_wrench(gains, force, torque)
-    return jnp.where(ctx.active & seen, wrench, 0.0)
+    return jnp.where(ctx.active & seen, wrench, 0.0), extra
+
+
+docking_init, docking_step, docking_act = estimator.stateful(_docking)
 
 
 DOCKING_APPROACH = Policy(
@@ -82,7 +101,11 @@ DOCKING_APPROACH = Policy(
         "heading_omega_rad_s": Gain(1.0, "heading natural frequency (critically damped), rad/s", lo=0.0, lo_open=True),
         "max_yaw_rate_rad_s": Gain(0.3, "largest yaw rate on the way, rad/s", lo=0.0, lo_open=True),
         "port_radius_m": Gain(PAPER_DIAMETER_M / 2, "distance of the ports from the centres (the disc rim), m", lo=0.0, lo_open=True),
+        "feedforward_rate": Gain(1.0, "1: track the port's rotation (target rate feedforward, rate damped relative to the target); 0: the absolute-rate loop", lo=0.0, hi=1.0),
+        **estimator.gains(),
         **common_limits(),
     },
     act=docking_act,
+    init=docking_init,
+    step=docking_step,
 )
