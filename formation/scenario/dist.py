@@ -1,11 +1,12 @@
-"""Dispersed scalars: a fixed number, ``uniform(a, b)`` or ``normal(mu, sigma)``.
+"""Dispersed scalars: a fixed number, ``uniform(a, b)``, ``normal(mu, sigma)`` or ``choice([v1, v2, ...])``.
 
 A dispersible field of a scenario file accepts, interchangeably:
 
 * a number: ``pressure_bar = 200.0`` (fixed);
-* a string: ``pressure_bar = "uniform(195, 205)"`` or ``"normal(200, 2)"``;
-* a one-key inline table: ``pressure_bar = { uniform = [195, 205] }`` or
-  ``{ normal = [200, 2] }``.
+* a string: ``pressure_bar = "uniform(195, 205)"``, ``"normal(200, 2)"`` or
+  ``"choice([150, 175, 200])"`` (one of the values, equally likely);
+* a one-key inline table: ``pressure_bar = { uniform = [195, 205] }``,
+  ``{ normal = [200, 2] }`` or ``{ choice = [150, 175, 200] }``.
 
 ``normal`` is truncated at three standard deviations (resampling-free: JAX's
 ``truncated_normal``), so every distribution has a bounded *support*
@@ -27,6 +28,7 @@ from formation.errors import Where, check_range, number
 #: Normal draws are truncated at this many standard deviations.
 NORMAL_TRUNCATION_SIGMAS = 3.0
 
+_CHOICE = re.compile(r"^\s*choice\s*\(\s*\[(?P<values>[^\[\]]*)\]\s*\)\s*$")
 _CALL = re.compile(r"^\s*(uniform|normal)\s*\(\s*([^,()]+?)\s*,\s*([^,()]+?)\s*\)\s*$")
 
 
@@ -99,7 +101,38 @@ class Normal:
         return f"normal({self.mean!r}, {self.std!r})"
 
 
-Dist = Fixed | Uniform | Normal
+@dataclasses.dataclass(frozen=True)
+class Choice:
+    """One of ``values``, each with probability ``1 / len(values)``."""
+
+    values: tuple[float, ...]
+
+    @property
+    def support(self) -> tuple[float, float]:
+        return (min(self.values), max(self.values))
+
+    @property
+    def nominal(self) -> float:
+        return self.values[0]
+
+    @property
+    def dispersed(self) -> bool:
+        return len(set(self.values)) > 1
+
+    def __str__(self) -> str:
+        return f"choice([{', '.join(repr(v) for v in self.values)}])"
+
+
+Dist = Fixed | Uniform | Normal | Choice
+
+
+def _parse_choice(where: Where, raw, items, *, lo, hi, lo_open, hi_open, scale) -> Choice:
+    if not items:
+        where.fail(raw, "choice([...]) needs at least one value")
+    vals = tuple(float(v) for v in items)
+    for v in vals:
+        check_range(where, raw, v, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, what=f"choice value {v:g} ")
+    return Choice(tuple(v * scale for v in vals))
 
 
 def parse_dist(where: Where, raw, *, lo: float | None = None, hi: float | None = None,
@@ -115,16 +148,27 @@ def parse_dist(where: Where, raw, *, lo: float | None = None, hi: float | None =
             conversion, e.g. degrees to radians).
 
     Returns:
-        A :class:`Fixed`, :class:`Uniform` or :class:`Normal` (in scaled units).
+        A :class:`Fixed`, :class:`Uniform`, :class:`Normal` or :class:`Choice` (in scaled units).
     """
+    bounds = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, scale=scale)
+    if isinstance(raw, str) and _CHOICE.match(raw):
+        text = _CHOICE.match(raw).group("values")
+        items = [_float_arg(where, raw, t.strip()) for t in text.split(",") if t.strip()]
+        return _parse_choice(where, raw, items, **bounds)
+    if isinstance(raw, dict) and len(raw) == 1 and "choice" in raw:
+        args = raw["choice"]
+        if not isinstance(args, list):
+            where.key("choice").fail(args, "must be an array of numbers")
+        items = [number(where.key("choice").index(k), v) for k, v in enumerate(args)]
+        return _parse_choice(where, raw, items, **bounds)
     if isinstance(raw, str):
         m = _CALL.match(raw)
         if not m:
-            where.fail(raw, 'must be a number, "uniform(a, b)" or "normal(mu, sigma)"')
+            where.fail(raw, 'must be a number, "uniform(a, b)", "normal(mu, sigma)" or "choice([v1, v2, ...])"')
         kind, a, b = m.group(1), _float_arg(where, raw, m.group(2)), _float_arg(where, raw, m.group(3))
     elif isinstance(raw, dict):
         if len(raw) != 1 or next(iter(raw)) not in ("uniform", "normal"):
-            where.fail(raw, "a distribution table must have exactly one key, uniform or normal")
+            where.fail(raw, "a distribution table must have exactly one key, uniform, normal or choice")
         kind, args = next(iter(raw.items()))
         if not isinstance(args, list) or len(args) != 2:
             where.key(kind).fail(args, "must be an array of two numbers")
@@ -165,6 +209,9 @@ def draw(dist: Dist, key: jax.Array, dtype) -> jnp.ndarray:
     """One value of ``dist`` (a scalar array of ``dtype``); jittable."""
     if isinstance(dist, Fixed):
         return jnp.asarray(dist.value, dtype)
+    if isinstance(dist, Choice):
+        i = jax.random.randint(key, (), 0, len(dist.values))
+        return jnp.asarray(dist.values, dtype)[i]
     if isinstance(dist, Uniform):
         u = jax.random.uniform(key, (), dtype)
         return jnp.asarray(dist.low, dtype) + jnp.asarray(dist.high - dist.low, dtype) * u

@@ -30,7 +30,7 @@ from formation.params import (
 from formation.controllers import POLICIES
 from formation.pytree import pytree_dataclass
 from formation.scenario.dist import Dist, draw
-from formation.scenario.schema import N_THRUSTERS, ControllerSpec, Scenario
+from formation.scenario.schema import N_THRUSTERS, SENSING_NOISE_FIELDS, ControllerSpec, Scenario
 from formation.world import default_world_params, initial_world_state
 
 
@@ -82,6 +82,8 @@ class RunParams:
 def dispersed_fields(scenario: Scenario) -> tuple[tuple[str, Dist], ...]:
     """Every distribution field of the scenario, ``(path, dist)``, in file order."""
     out: list[tuple[str, Dist]] = [("table.tilt_mrad", scenario.table.tilt_mrad), ("table.tilt_azimuth_deg", scenario.table.tilt_azimuth_deg)]
+    out += [(f"sensing.{f}", getattr(scenario.sensing, f)) for f in SENSING_NOISE_FIELDS]
+    out.append(("disturbance.thrust_noise_std", scenario.disturbance.thrust_noise_std))
     for i, a in enumerate(scenario.agents):
         p = f"agents[{i}]"
         out += [(f"{p}.position_m[{k}]", a.position_m[k]) for k in range(2)]
@@ -149,16 +151,16 @@ def world_params(scenario: Scenario, values: dict, dtype):
         contact_restitution=t.contact_restitution,
         range_m=s.range_m,
         fov_rad=rad(s.fov_deg),
-        neighbour_position_std_m=s.neighbour_position_std_m,
-        neighbour_heading_std_rad=rad(s.neighbour_heading_std_deg),
-        neighbour_velocity_std_m_s=s.neighbour_velocity_std_m_s,
-        dropout_prob=s.dropout,
-        position_std_m=s.position_std_m,
-        heading_std_rad=rad(s.heading_std_deg),
-        velocity_std_m_s=s.velocity_std_m_s,
-        yaw_rate_std_rad_s=rad(s.yaw_rate_std_deg_s),
-        pressure_std_bar=s.pressure_std_bar,
-        thrust_noise_std=d.thrust_noise_std,
+        neighbour_position_std_m=values["sensing.neighbour_position_std_m"],
+        neighbour_heading_std_rad=jnp.deg2rad(values["sensing.neighbour_heading_std_deg"]),
+        neighbour_velocity_std_m_s=values["sensing.neighbour_velocity_std_m_s"],
+        dropout_prob=values["sensing.dropout"],
+        position_std_m=values["sensing.position_std_m"],
+        heading_std_rad=jnp.deg2rad(values["sensing.heading_std_deg"]),
+        velocity_std_m_s=values["sensing.velocity_std_m_s"],
+        yaw_rate_std_rad_s=jnp.deg2rad(values["sensing.yaw_rate_std_deg_s"]),
+        pressure_std_bar=values["sensing.pressure_std_bar"],
+        thrust_noise_std=values["disturbance.thrust_noise_std"],
     )
 
 

@@ -49,15 +49,30 @@ class SensingSpec:
     range_m: float = _S["range_m"]
     fov_deg: float = math.degrees(_S["fov_rad"])
     slots: int | None = None  # None: A - 1 (every neighbour can be seen)
-    neighbour_position_std_m: float = _S["neighbour_position_std_m"]
-    neighbour_heading_std_deg: float = math.degrees(_S["neighbour_heading_std_rad"])
-    neighbour_velocity_std_m_s: float = _S["neighbour_velocity_std_m_s"]
-    dropout: float = _S["dropout_prob"]
-    position_std_m: float = _S["position_std_m"]
-    heading_std_deg: float = math.degrees(_S["heading_std_rad"])
-    velocity_std_m_s: float = _S["velocity_std_m_s"]
-    yaw_rate_std_deg_s: float = math.degrees(_S["yaw_rate_std_rad_s"])
-    pressure_std_bar: float = _S["pressure_std_bar"]
+    # The noise fields are dispersible (docs/scenarios.md): a Dist each.
+    neighbour_position_std_m: Dist = Fixed(_S["neighbour_position_std_m"])
+    neighbour_heading_std_deg: Dist = Fixed(math.degrees(_S["neighbour_heading_std_rad"]))
+    neighbour_velocity_std_m_s: Dist = Fixed(_S["neighbour_velocity_std_m_s"])
+    dropout: Dist = Fixed(_S["dropout_prob"])
+    position_std_m: Dist = Fixed(_S["position_std_m"])
+    heading_std_deg: Dist = Fixed(math.degrees(_S["heading_std_rad"]))
+    velocity_std_m_s: Dist = Fixed(_S["velocity_std_m_s"])
+    yaw_rate_std_deg_s: Dist = Fixed(math.degrees(_S["yaw_rate_std_rad_s"]))
+    pressure_std_bar: Dist = Fixed(_S["pressure_std_bar"])
+
+
+#: The dispersible fields of ``[sensing]`` (all but the geometry and the slot count).
+SENSING_NOISE_FIELDS = (
+    "neighbour_position_std_m",
+    "neighbour_heading_std_deg",
+    "neighbour_velocity_std_m_s",
+    "dropout",
+    "position_std_m",
+    "heading_std_deg",
+    "velocity_std_m_s",
+    "yaw_rate_std_deg_s",
+    "pressure_std_bar",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,11 +80,11 @@ class DisturbanceSpec:
     """Actuation noise (``[disturbance]``).
 
     Attributes:
-        thrust_noise_std: relative std of each thruster's magnitude per firing.
+        thrust_noise_std: relative std of each thruster's magnitude per firing (dispersible).
         command_delay_s: delay between command and valves, s (whole substeps).
     """
 
-    thrust_noise_std: float = 0.05
+    thrust_noise_std: Dist = Fixed(0.05)
     command_delay_s: float = 0.0
 
 

@@ -76,13 +76,13 @@ def parse_sensing(w: Where, raw: Any, n_agents: int) -> SensingSpec:
         if f == "slots":
             vals[f] = integer(w.key(f), raw[f], lo=1)
         elif f == "dropout":
-            vals[f] = number(w.key(f), raw[f], lo=0.0, hi=1.0)
+            vals[f] = parse_dist(w.key(f), raw[f], lo=0.0, hi=1.0)
         elif f == "fov_deg":
             vals[f] = number(w.key(f), raw[f], lo=0.0, hi=360.0, lo_open=True)
         elif f == "range_m":
             vals[f] = number(w.key(f), raw[f], lo=0.0, lo_open=True)
-        else:
-            vals[f] = number(w.key(f), raw[f], lo=0.0)
+        else:  # the noise stds (dispersible)
+            vals[f] = parse_dist(w.key(f), raw[f], lo=0.0)
     out = SensingSpec(**{**{f: getattr(d, f) for f in SENSING_FIELDS}, **vals})
     return out
 
@@ -95,7 +95,7 @@ def parse_disturbance(w: Where, raw: Any) -> DisturbanceSpec:
     if abs(delay / sub - round(delay / sub)) > 1e-6:
         w.key("command_delay_s").fail(delay, f"must be a whole number of substeps ({sub:g} s)")
     return DisturbanceSpec(
-        thrust_noise_std=number(w.key("thrust_noise_std"), raw.get("thrust_noise_std", d.thrust_noise_std), lo=0.0, hi=1.0),
+        thrust_noise_std=parse_dist(w.key("thrust_noise_std"), raw.get("thrust_noise_std", d.thrust_noise_std.value), lo=0.0, hi=1.0),
         command_delay_s=delay,
     )
 

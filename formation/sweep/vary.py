@@ -6,7 +6,7 @@ Syntax (``docs/sweeps.md``)::
     NAME := SEGMENT ( "." SEGMENT )*       a field as written in the TOML file
     SEGMENT := KEY [ "[" INDEX "]" ]        INDEX: an array element, from 0
     agents.SELECT.FIELD                     SELECT: an agent's name, its index, or *
-    DIST := uniform(a, b) | normal(mu, sigma) | any TOML value (a number, an array, ...)
+    DIST := uniform(a, b) | normal(mu, sigma) | choice([v1, v2, ...]) | any TOML value (a number, an array, ...)
 
 Examples: ``agents.chaser.mass_kg=normal(4.436,0.05)``,
 ``table.tilt_mrad=uniform(0,1)``, ``agents.*.pressure_bar=uniform(150,200)``,
@@ -34,7 +34,7 @@ from typing import Any
 from formation.scenario.schema import N_THRUSTERS
 
 #: Distribution calls an override may use (the scenario format's, ``formation.scenario.dist``).
-DIST_KINDS = ("uniform", "normal")
+DIST_KINDS = ("uniform", "normal", "choice")
 
 _SEGMENT = re.compile(r"^(?P<key>[A-Za-z_][A-Za-z0-9_]*|\*|\d+)(?:\[(?P<index>\d+)\])?$")
 _CALL = re.compile(r"^\s*(?P<kind>[A-Za-z_][A-Za-z0-9_]*)\s*\((?P<args>.*)\)\s*$")
@@ -92,6 +92,8 @@ def _parse_value(text: str, dist: str) -> Any:
             raise ValueError(
                 f"--vary {text!r}: unknown distribution {kind!r} (expected uniform(a,b), normal(mu,sigma) or a number)"
             )
+        if kind == "choice":  # the loader checks the values and their range
+            return f"choice({m.group('args').strip()})"
         args = [a.strip() for a in m.group("args").split(",")]
         if len(args) != 2:
             raise ValueError(f"--vary {text!r}: {kind} takes two numbers, got {len(args)}")
