@@ -102,7 +102,10 @@ DOCKING_APPROACH = Policy(
         "max_yaw_rate_rad_s": Gain(0.3, "largest yaw rate on the way, rad/s", lo=0.0, lo_open=True),
         "port_radius_m": Gain(PAPER_DIAMETER_M / 2, "distance of the ports from the centres (the disc rim), m", lo=0.0, lo_open=True),
         "feedforward_rate": Gain(1.0, "1: track the port's rotation (target rate feedforward, rate damped relative to the target); 0: the absolute-rate loop", lo=0.0, hi=1.0),
-        **estimator.gains(),
+        # Off by default: on the filtered observation docking_v1 drops from
+        # 100 % to 90 % (hard docks, 200 runs); the filter still runs for the
+        # target's rate.
+        **estimator.gains(use=0.0),
         **common_limits(),
     },
     act=docking_act,

@@ -59,11 +59,11 @@ class EstimatorState:
     started: jnp.ndarray
 
 
-def gains() -> dict[str, Gain]:
-    """The estimator's gains (every stateful controller has them)."""
+def gains(use: float = 1.0) -> dict[str, Gain]:
+    """The estimator's gains (every stateful controller has them); ``use``: the default of ``estimator``."""
     return {
-        "estimator": Gain(1.0, "1: act on the Kalman-filtered observation (formation.controllers.estimator); 0: on the raw one", lo=0.0, hi=1.0),
-        "est_accel_psd": Gain(2.0e-5, "white-acceleration spectral density of the filter's model, (m/s^2)^2/Hz (rad^2/s^3 for headings)", lo=0.0, lo_open=True),
+        "estimator": Gain(use, "1: act on the Kalman-filtered observation (formation.controllers.estimator); 0: on the raw one", lo=0.0, hi=1.0),
+        "est_accel_psd": Gain(1.0e-4, "white-acceleration spectral density of the filter's model, (m/s^2)^2/Hz (rad^2/s^3 for headings)", lo=0.0, lo_open=True),
         "est_position_std_m": Gain(0.005, "own position measurement std, m (DESIGN sensing)", lo=0.0, lo_open=True),
         "est_heading_std_rad": Gain(0.01, "own heading measurement std, rad (DESIGN sensing)", lo=0.0, lo_open=True),
         "est_velocity_std_m_s": Gain(0.01, "own velocity measurement std, m/s (DESIGN sensing)", lo=0.0, lo_open=True),

@@ -20,6 +20,7 @@ TILT_RAD = 1.0e-3  # the stress suite's largest tilt
 DT_S = 0.5
 #: coasting error after coast_s, as a fraction of the error of holding the last sighting.
 COAST_BETTER_THAN_HOLD = 0.75  # seed 0: measured 0.53
+COAST_PSD = 2.0e-5
 #: residual position error allowed with integral action after 120 s (m).
 INTEGRAL_TOL_M = 0.005
 #: the PD alone leaves a / kp; allowed relative mismatch of that reference.
@@ -62,8 +63,9 @@ _update = jax.jit(lambda g, obs, ctx, s: update(g, obs, ctx, s, DT_S))
 def test_filter_smooths_and_coasts_a_neighbour_through_dropouts():
     """Neighbour 1 moves at a constant 2 cm/s; seen with 2 cm noise for 40 steps,
     then not at all: the filter beats the raw noise, and coasts it on its velocity
-    until coast_s, when it leaves the mask."""
-    g = _gains("pose_pd")
+    until coast_s, when it leaves the mask. With a model noise below the default
+    (a neighbour that does not manoeuvre) the coasting beats a stale hold."""
+    g = _gains("pose_pd", est_accel_psd=COAST_PSD)
     rng = np.random.default_rng(0)
     s = init_state(A, jnp.float64)
     vel = np.array([0.02, 0.0])
