@@ -43,7 +43,7 @@ def noise_free_goto():
 
 
 def fly_env(env: FormationEnv, key):
-    """Drive the env with the scenario's controllers through the pipeline's ``act``.
+    """Drive the env with the scenario's controllers through the pipeline's ``act_stateful``.
 
     Returns:
         ``(final state, per step: state before, state after, reward, terminations, truncations, info)``.
@@ -52,14 +52,17 @@ def fly_env(env: FormationEnv, key):
     _, _, run = sample(scenario, jax.random.split(key)[0], dtype=dtype)  # the env's reset draws the same run
     _, state = env.reset(key)
 
-    def body(state, k):
+    def body(carry, k):
+        state, cs = carry  # the controllers' state travels beside the env's (as in the rollout)
         obs, ctx = pipeline.perceive(scenario, state.world_params, state.world, state.timeline, key=k)
-        wrench_n = pipeline.act(scenario, run, obs, ctx, state.timeline, dtype=dtype)
+        wrench_n, cs = pipeline.act_stateful(scenario, run, obs, ctx, state.timeline, cs, dtype=dtype)
         actions = wrench_n / wrench_reach(state.world_params.slider.thrusters)
         _, new, rew, term, trunc, info = env.step(k, state, actions)
-        return new, (state.replace(world_params=None), new.replace(world_params=None), rew, term, trunc, info)
+        return (new, cs), (state.replace(world_params=None), new.replace(world_params=None), rew, term, trunc, info)
 
-    return jax.lax.scan(body, state, jax.random.split(key, env.max_steps))
+    cs0 = pipeline.init_controller_state(scenario, run, dtype=dtype)
+    (final, _), per_step = jax.lax.scan(body, (state, cs0), jax.random.split(key, env.max_steps))
+    return final, per_step
 
 
 @dataclasses.dataclass(frozen=True)

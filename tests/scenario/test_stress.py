@@ -32,7 +32,7 @@ EXPECT = {
     "docking_noise_v1": (False, {Failure.TIMEOUT, Failure.HARD_DOCK}),
     "docking_stuck_closed_v1": (True, {Failure.TIMEOUT, Failure.HARD_DOCK}),
     "docking_stuck_open_v1": (False, {Failure.TIMEOUT, Failure.HARD_DOCK, Failure.GROUNDED}),
-    "formation_tilt_v1": (False, {Failure.TIMEOUT}),
+    "formation_tilt_v1": (True, {Failure.TIMEOUT}),
     "formation_dropout_v1": (False, {Failure.TIMEOUT}),
     "formation_tilt_dropout_v1": (False, {Failure.TIMEOUT}),
     "rendezvous_eight_v1": (True, {Failure.TIMEOUT}),
