@@ -14,6 +14,12 @@ Promises (``A`` agents, ``N`` thrusters, one environment):
   (forward, backward, left, right, clockwise, counter-clockwise) and ``6`` =
   all thrusters off.
 * An agent whose ``idle`` flag is set (it has terminated) commands nothing.
+* Invalid actions (``docs/env.md``, "Invalid actions"): in the functional env
+  (traced, it cannot raise) an agent whose action has a NaN or infinite entry,
+  or whose motion index is outside ``0..6``, fires nothing
+  (:func:`invalid_actions` flags it); a wrong shape raises ``ValueError`` at
+  trace time. The PettingZoo adapter raises on all of them
+  (:func:`check_host_action`), naming the agent and the space.
 * One mapping from actions to thrust: every mode is :func:`encode`-d into a
   wrench or duty cycles, and :func:`thrust_command` turns that into thruster
   magnitudes (the functional env and the PettingZoo adapter both call it).
@@ -23,6 +29,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from formation import world
 from formation.allocation import allocate, thrust_bounds
@@ -75,6 +82,57 @@ def duty_magnitudes(thrusters, duty) -> jnp.ndarray:
     return jnp.clip(jnp.asarray(duty, dtype).reshape(thrusters.max_thrust_n.shape), 0.0, 1.0) * thrusters.max_thrust_n
 
 
+def invalid_actions(mode: str, actions) -> jnp.ndarray:
+    """``(A,)`` bool: the agent's action has a non-finite entry, or (``motion``)
+    an index outside ``0..N_MOTIONS - 1``. Such an agent fires nothing."""
+    x = jnp.asarray(actions)
+    a = x.shape[0]
+    flat = x.reshape(a, -1)
+    bad = jnp.zeros((a,), bool)
+    if jnp.issubdtype(x.dtype, jnp.floating):
+        bad = ~jnp.all(jnp.isfinite(flat), axis=-1)
+        flat = jnp.where(jnp.isfinite(flat), flat, 0.0)
+    if mode == "motion":
+        bad = bad | (flat[:, 0] < 0) | (flat[:, 0] > N_MOTIONS - 1) | (flat[:, 0] != jnp.round(flat[:, 0]))
+    return bad
+
+
+def _check_shape(mode: str, actions, n_agents: int, n_thrusters: int):
+    x = jnp.asarray(actions)
+    want = (n_agents,) + action_shape(mode, n_thrusters)
+    if x.shape != want:
+        raise ValueError(f"{mode} actions must have shape {want} (agents x action), got {x.shape}")
+    return x
+
+
+def check_host_action(agent: str, mode: str, action, space) -> np.ndarray:
+    """The adapter's check of one agent's action: a NumPy array the space contains
+    up to clipping (continuous modes clip, as the functional env does).
+
+    Raises:
+        ValueError: naming the agent and the expected space, for a wrong
+            shape, a NaN or infinite entry, or a motion index that is not an
+            integer in ``0..N_MOTIONS - 1``.
+    """
+    where = f"action of agent {agent!r} ({mode} mode, expected {space})"
+    try:
+        x = np.asarray(action)
+    except Exception as e:  # noqa: BLE001 - anything NumPy cannot take
+        raise ValueError(f"{where}: not an array ({type(action).__name__})") from e
+    if x.dtype.kind not in "biuf":
+        raise ValueError(f"{where}: not numeric, got dtype {x.dtype}")
+    if x.shape != space.shape:
+        raise ValueError(f"{where}: shape {x.shape}, expected {space.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{where}: non-finite value {x.tolist()}")
+    if mode == "motion":
+        v = float(x)
+        if v != round(v) or not 0 <= v <= N_MOTIONS - 1:
+            raise ValueError(f"{where}: motion index {x.tolist()!r} is not an integer in 0..{N_MOTIONS - 1}")
+        return np.asarray(int(v))
+    return x.astype(np.float32)
+
+
 def encode(mode: str, actions, n_agents: int, n_thrusters: int, dtype=jnp.float32) -> tuple[jnp.ndarray, jnp.ndarray, bool]:
     """The agents' actions in one mode as the mode-free command :func:`thrust_command` maps.
 
@@ -89,14 +147,18 @@ def encode(mode: str, actions, n_agents: int, n_thrusters: int, dtype=jnp.float3
     """
     a, n = n_agents, n_thrusters
     zero_wrench, zero_duty = jnp.zeros((a, 3), dtype), jnp.zeros((a, n), dtype)
+    if mode not in ("wrench", "duty", "motion"):
+        raise ValueError(f"unknown action mode {mode!r}")  # pragma: no cover - EnvConfig validates
+    x = _check_shape(mode, actions, a, n)
+    bad = invalid_actions(mode, x)
     if mode == "wrench":
-        return jnp.asarray(actions, dtype).reshape(a, 3), zero_duty, True
+        return jnp.where(bad[:, None], 0.0, jnp.asarray(x, dtype)), zero_duty, True
     if mode == "duty":
-        return zero_wrench, jnp.asarray(actions, dtype).reshape(a, n), False
-    if mode == "motion":
-        motion = jnp.clip(jnp.asarray(actions).reshape(a).astype(jnp.int32), 0, NO_MOTION)
-        return zero_wrench, jnp.asarray(motion_masks(n), dtype)[motion], False
-    raise ValueError(f"unknown action mode {mode!r}")  # pragma: no cover - EnvConfig validates
+        return zero_wrench, jnp.where(bad[:, None], 0.0, jnp.asarray(x, dtype)), False
+    # Invalid motions (NaN, out of range) are "all off", as the adapter's null action.
+    safe = jnp.where(bad, NO_MOTION, jnp.where(jnp.isfinite(x), x, NO_MOTION) if jnp.issubdtype(x.dtype, jnp.floating) else x)
+    motion = jnp.clip(safe.astype(jnp.int32), 0, NO_MOTION)
+    return zero_wrench, jnp.asarray(motion_masks(n), dtype)[motion], False
 
 
 def thrust_command(params: world.WorldParams, wrench, duty, use_wrench, idle) -> tuple[jnp.ndarray, jnp.ndarray]:

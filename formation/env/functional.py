@@ -36,6 +36,7 @@ import jax.numpy as jnp
 from formation import pipeline, world
 from formation.controllers import observe
 from formation.env import actions as act_mod
+from formation.env import bounds
 from formation.env.config import EnvConfig
 from formation.pytree import pytree_dataclass, where_tree
 from formation.scenario import Scenario, load, sample
@@ -145,6 +146,26 @@ class FormationEnv:
     def duration_s(self) -> float:
         return self.max_steps * self.scenario.control_dt_s
 
+    @property
+    def observation_bounds(self):
+        """``(low, high)`` float32 ``(D,)``: every observation lies within them
+        (clipped; :mod:`formation.env.bounds`)."""
+        return bounds.observation_bounds(self.scenario, self.n_slots)
+
+    @property
+    def state_size(self) -> int:
+        return bounds.state_size(self.n_agents)
+
+    @property
+    def state_bounds(self):
+        """``(low, high)`` float32 of :meth:`state_vector`."""
+        return bounds.state_bounds(self.n_agents)
+
+    def state_vector(self, state: EnvState) -> jnp.ndarray:
+        """The global state ``(S,)`` for a centralized critic (ground truth, table
+        frame; :func:`formation.env.bounds.state_vector`, ``docs/env.md``)."""
+        return bounds.state_vector(state, self.max_steps, len(self.scenario.phases), self.dtype)
+
     # --- the functional API ---------------------------------------------------
     def _sample(self, key):
         wp, ws, _run = sample(self.scenario, key, dtype=self.dtype)
@@ -153,7 +174,7 @@ class FormationEnv:
     def _observe(self, wp, ws, tl, done, *, key):
         raw, ctx = pipeline.perceive(self.scenario, wp, ws, tl, key=key)
         obs = observe.flatten(raw, ctx, wp.table.size_m, self.duration_s, done)
-        return obs, ctx
+        return bounds.clip_observation(obs, self.scenario, self.n_slots), ctx
 
     def reset(self, key: Key) -> tuple[Observations, EnvState]:
         """Start an episode.
@@ -195,10 +216,17 @@ class FormationEnv:
 
         Returns:
             ``(obs (A, D), state, rewards (A,), terminations (A,), truncations (A,), info)``
-            where ``info`` is a dict of arrays (see :meth:`_info`).
+            where ``info`` is a dict of arrays (see :meth:`_info`) and
+            ``info["invalid_action"]`` ``(A,)`` flags agents whose action was
+            invalid (non-finite, motion index outside ``0..6``) and so fired nothing.
+
+        Raises:
+            ValueError: (at trace time) ``actions`` of the wrong shape.
         """
         magnitude_n, saturated = self.command(state, actions)
-        return self.step_command(key, state, magnitude_n, saturated)
+        invalid = act_mod.invalid_actions(self.config.action_mode, actions) & ~state.done
+        obs, new_state, rew, term, trunc, info = self.step_command(key, state, magnitude_n, saturated)
+        return obs, new_state, rew, term, trunc, dict(info, invalid_action=invalid)
 
     def command(self, state: EnvState, actions: Actions) -> tuple[Magnitudes, AgentFlags]:
         """The thruster magnitudes ``(A, N)`` (N) and ``saturated`` ``(A,)`` of

@@ -8,7 +8,13 @@ Promises:
 * Dicts of NumPy at the boundary; inside, one jitted call per step
   (:func:`kernels`: compiled once per scenario and shared by all action
   modes and adapters; the state stays on the device, packed). Missing
-  actions (and those of finished agents) mean "fire nothing".
+  actions (and those of finished agents) mean "fire nothing"; an action for
+  an unknown agent, of the wrong shape, non-finite, or a motion index
+  outside ``0..6`` raises ``ValueError`` naming the agent and the space.
+* ``observation_space`` is a finite ``Box`` (:mod:`formation.env.bounds`) that
+  every observation lies in; ``state()`` is the global state
+  (``FormationEnv.state_vector``) in ``state_space``.
+* ``metadata["name"]`` is the scenario's versioned name.
 * Agents that terminate (grounded, lost off a drop edge, timeline finished)
   or are truncated (the scenario's duration, ``max_cycles``) get their last
   observation, reward and flag, and leave ``agents`` on that step.
@@ -90,6 +96,15 @@ def kernels(core: FormationEnv):
     return jax.jit(reset), jax.jit(step), jax.jit(packer.unpack)
 
 
+@functools.lru_cache(maxsize=32)
+def state_kernel(core: FormationEnv):
+    """Jitted ``buffers -> state vector`` of :func:`kernels`' packed state
+    (compiled on the first ``state()`` call only)."""
+    _, example = jax.eval_shape(core.reset, jax.random.PRNGKey(0))
+    packer = Packer(example)
+    return jax.jit(lambda buffers: core.state_vector(packer.unpack(buffers)))
+
+
 def unflatten_outputs(flat: np.ndarray, n_agents: int, obs_size: int):
     """Split the adapter kernel's float32 vector: ``(obs (A, D), rewards,
     terminations, truncations, air_used_kg, common info dict)``."""
@@ -117,7 +132,8 @@ class FormationParallelEnv(ParallelEnv):
             (``action_mode``, ``max_steps``, reward weights, ``dtype``).
     """
 
-    metadata = {"name": "formation_v1", "render_modes": list(RENDER_MODES), "render_fps": 2, "is_parallelizable": True}
+    #: ``name`` is replaced per instance by the scenario's versioned name.
+    metadata = {"name": "formation", "render_modes": list(RENDER_MODES), "render_fps": 2, "is_parallelizable": True}
 
     def __init__(
         self,
@@ -142,10 +158,14 @@ class FormationParallelEnv(ParallelEnv):
         self.possible_agents = list(self.fenv.agent_names)
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        d = self.fenv.obs_size
-        self._obs_spaces = {a: spaces.Box(-np.inf, np.inf, (d,), np.float32) for a in self.possible_agents}
+        self.metadata = {**type(self).metadata, "name": self.scenario.name}
+        low, high = self.fenv.observation_bounds
+        self._obs_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in self.possible_agents}
         self._act_spaces = {a: self._make_action_space() for a in self.possible_agents}
+        s_low, s_high = self.fenv.state_bounds
+        self.state_space = spaces.Box(s_low, s_high, dtype=np.float32)
         core = dataclasses.replace(self.fenv, config=dataclasses.replace(self.fenv.config, action_mode="duty"))
+        self._core = core
         self._reset_fn, self._step_fn, self._unpack = kernels(core)
         a, n = len(self.possible_agents), self.fenv.n_thrusters
         self._mode = self.fenv.config.action_mode
@@ -184,6 +204,13 @@ class FormationParallelEnv(ParallelEnv):
     def action_space(self, agent):
         return self._act_spaces[agent]
 
+    def state(self) -> np.ndarray:
+        """The global state (``FormationEnv.state_vector``: ground truth, table
+        frame, ``docs/env.md``), a float32 array in ``state_space``."""
+        if self._state is None:
+            raise RuntimeError("call reset() before state()")
+        return np.asarray(state_kernel(self._core)(self._state), np.float32)
+
     @property
     def num_agents(self) -> int:
         return len(self.agents)
@@ -214,7 +241,13 @@ class FormationParallelEnv(ParallelEnv):
             raise RuntimeError("call reset() before step()")
         wrench, duty = self._zero_wrench, self._zero_duty
         live = self.agents
-        given = [(self._index[a], act) for a, act in actions.items() if a in self._index and a in live]
+        unknown = [a for a in actions if a not in self._index]
+        if unknown:
+            raise ValueError(f"actions for unknown agent(s) {unknown!r}; this env's agents are {self.possible_agents}")
+        # Finished agents' actions are ignored (PettingZoo: they have left `agents`).
+        given = [
+            (self._index[a], act_mod.check_host_action(a, self._mode, act, self._act_spaces[a])) for a, act in actions.items() if a in live
+        ]
         if self._mode == "wrench":
             wrench = wrench.copy()
             for i, act in given:
