@@ -1,0 +1,70 @@
+"""A persistent compilation cache for JAX, on by default for the CLI and the envs.
+
+Promises:
+
+* :func:`enable_compilation_cache` points JAX's persistent compilation cache at
+  one directory, so that a second ``formation run`` or a second env in a new
+  process loads the compiled step instead of compiling it again (the compile is
+  most of the time to a first step: ``docs/performance.md``).
+* Where: ``$FORMATION_CACHE_DIR`` if set; else ``$XDG_CACHE_HOME/formation/jax``;
+  else ``~/.cache/formation/jax``. ``FORMATION_CACHE_DIR=off`` (or ``0``,
+  ``false``, ``none``, empty) disables it.
+* It never overrides a cache directory the user already gave JAX
+  (``JAX_COMPILATION_CACHE_DIR`` or ``jax.config.update``), is idempotent, and a
+  directory that cannot be created leaves the cache off with a warning rather
+  than failing the run.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import jax
+
+ENV_VAR = "FORMATION_CACHE_DIR"
+_OFF = {"off", "0", "false", "no", "none", ""}
+
+# Compiles shorter than this are not worth a disk entry (JAX's own default is
+# 1 s; the env's small jitted helpers compile in tens of milliseconds).
+MIN_COMPILE_TIME_S = 0.2
+
+_enabled_dir: Path | None = None
+
+
+def cache_dir() -> Path | None:
+    """The directory the cache would use, or ``None`` when disabled by the user."""
+    value = os.environ.get(ENV_VAR)
+    if value is not None:
+        return None if value.strip().lower() in _OFF else Path(value).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "formation" / "jax"
+
+
+def enable_compilation_cache() -> Path | None:
+    """Turn the persistent compilation cache on (see the module docstring).
+
+    Returns:
+        The directory in use, or ``None`` when the cache is off.
+    """
+    global _enabled_dir
+    if _enabled_dir is not None:
+        return _enabled_dir
+    already = jax.config.jax_compilation_cache_dir
+    if already:
+        # The user (or JAX_COMPILATION_CACHE_DIR) chose a directory: keep it.
+        _enabled_dir = Path(already)
+        return _enabled_dir
+    path = cache_dir()
+    if path is None:
+        return None
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        warnings.warn(f"formation: compilation cache off, cannot create {path} ({err}); set {ENV_VAR}", stacklevel=2)
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_TIME_S)
+    _enabled_dir = path
+    return path
