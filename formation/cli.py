@@ -81,6 +81,11 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_USER_ERROR
+    # A second run of the same scenario loads its compiled step from disk
+    # (formation.cache; after parsing, so that --help never imports JAX).
+    from formation.cache import enable_compilation_cache
+
+    enable_compilation_cache()
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning(args.command)

@@ -24,6 +24,14 @@ import pytest
 X64 = os.environ.get("FORMATION_TEST_X64", "1") != "0"
 jax.config.update("jax_enable_x64", X64)
 
+# One persistent compilation cache for the whole test run, the float32 child
+# and the CLI subprocesses included (they inherit the variable), apart from the
+# user's own cache: a second run of the suite loads its compiles from disk.
+os.environ.setdefault("FORMATION_CACHE_DIR", str(Path.home() / ".cache" / "formation" / "jax-tests"))
+from formation.cache import enable_compilation_cache  # noqa: E402
+
+enable_compilation_cache()
+
 from flights import fly  # noqa: E402  (after the x64 flag: it imports the package)
 
 FLOAT32_TIER = Path(__file__).resolve().parent / "float32"

@@ -34,6 +34,7 @@ import jax
 import jax.numpy as jnp
 
 from formation import pipeline, world
+from formation.cache import enable_compilation_cache
 from formation.controllers import observe
 from formation.env import actions as act_mod
 from formation.env import bounds
@@ -97,6 +98,7 @@ class FormationEnv:
     config: EnvConfig = EnvConfig()
 
     def __post_init__(self) -> None:
+        enable_compilation_cache()  # compiled steps persist across processes (formation.cache)
         object.__setattr__(self, "scenario", load_scenario(self.scenario))
         if self.config.action_mode == "motion" and self.n_thrusters < 8:
             raise ValueError("the motion action mode needs the paper's eight thrusters")

@@ -131,7 +131,7 @@ class RayBackend:
         self.started = False
         if not ray.is_initialized():
             # Workers share JAX's persistent compilation cache when one is set.
-            env = {k: os.environ[k] for k in ("JAX_COMPILATION_CACHE_DIR",) if k in os.environ}
+            env = {k: os.environ[k] for k in ("JAX_COMPILATION_CACHE_DIR", "FORMATION_CACHE_DIR") if k in os.environ}
             runtime_env = {"env_vars": env} if env else None
             if address:
                 _init_with_timeout(ray, timeout_s, address=address, log_to_driver=False, logging_level="WARNING",

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from formation.cache import enable_compilation_cache
 from formation.rollout import compiled, failure_name, run_batch
 from formation.scenario import ScenarioError, from_dict
 from formation.scenario.loader import parse_toml
@@ -108,6 +109,7 @@ def get_runner(spec: SweepSpec) -> ChunkRunner:
     """The cached :class:`ChunkRunner` of a sweep in this process."""
     key = spec.digest()
     if key not in _RUNNERS:
+        enable_compilation_cache()  # a Ray worker or a resumed sweep loads the compile from disk
         _RUNNERS.clear()  # one sweep at a time per process: free the old compile
         _RUNNERS[key] = ChunkRunner(spec)
     return _RUNNERS[key]
