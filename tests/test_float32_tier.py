@@ -17,7 +17,7 @@ CHILD_TIMEOUT_S = 1800
 def test_float32_tier_passes():
     env = dict(os.environ, FORMATION_TEST_X64="0")
     proc = subprocess.run(
-        [sys.executable, "-m", "pytest", "tests/float32", "-q", "-p", "no:cacheprovider"],
+        [sys.executable, "-m", "pytest", "tests/float32", "-q", "-p", "no:cacheprovider", "-n", "0"],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=CHILD_TIMEOUT_S,
     )
     tail = (proc.stdout + proc.stderr)[-6000:]
