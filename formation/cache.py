@@ -21,8 +21,6 @@ import os
 import warnings
 from pathlib import Path
 
-import jax
-
 ENV_VAR = "FORMATION_CACHE_DIR"
 _OFF = {"off", "0", "false", "no", "none", ""}
 
@@ -48,6 +46,8 @@ def enable_compilation_cache() -> Path | None:
     Returns:
         The directory in use, or ``None`` when the cache is off.
     """
+    import jax  # here, so that importing this module (the CLI does) does not import JAX
+
     global _enabled_dir
     if _enabled_dir is not None:
         return _enabled_dir

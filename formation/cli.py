@@ -23,6 +23,9 @@ import sys
 import traceback
 import warnings
 
+from formation import __version__
+from formation.cache import enable_compilation_cache
+
 #: Subcommand modules, in the order ``formation --help`` lists them.
 COMMANDS: tuple[str, ...] = ("run", "sweep", "report", "view", "trial", "openloop", "fit")
 
@@ -47,8 +50,6 @@ class Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from formation import __version__
-
     parser = Parser(prog="formation", description=DESCRIPTION, epilog=EPILOG)
     parser.add_argument("--version", action="version", version=f"formation {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
@@ -83,8 +84,6 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USER_ERROR
     # A second run of the same scenario loads its compiled step from disk
     # (formation.cache; after parsing, so that --help never imports JAX).
-    from formation.cache import enable_compilation_cache
-
     enable_compilation_cache()
     try:
         with warnings.catch_warnings():

@@ -20,7 +20,6 @@ ALLOWED_LOCAL = {
     "formation/env/registry.py": "make_env imports PettingZoo on use",
     "formation/env/live.py": "render_mode='human' imports formation.viz (rerun) on use",
     "formation/viz/sweep_record.py": "the recording is skipped when rerun is missing",
-    "formation/cli.py": "the CLI imports a command's layers when it runs",
 }
 _LOCAL = re.compile(r"^\s+(from (formation|policies)[. ]|import (formation|policies))")
 
@@ -36,7 +35,7 @@ def test_function_local_project_imports_only_where_guarded():
     for base in ("formation", "policies"):
         for p in sorted((ROOT / base).rglob("*.py")):
             rel = p.relative_to(ROOT).as_posix()
-            if rel.startswith("formation/commands/") or rel in ALLOWED_LOCAL:
+            if rel in ALLOWED_LOCAL:
                 continue
             hits = [i + 1 for i, line in enumerate(p.read_text(encoding="utf-8").splitlines()) if _LOCAL.match(line)]
             if hits:

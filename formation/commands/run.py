@@ -10,14 +10,8 @@ the command fails with "visualization not installed".
 
 from __future__ import annotations
 
-import argparse
-import importlib.util
-import math
-
-from pathlib import Path
-
 from formation.commands import args as args_
-from formation.progress import status_line
+from formation.commands import deferred
 
 
 def add_parser(sub) -> None:
@@ -37,85 +31,4 @@ def add_parser(sub) -> None:
     p.add_argument("--spawn", action="store_true",
                    help="stream the run to a new rerun viewer (without a display: a warning, and the recording "
                    "goes to --rerun or SCENARIO.seedS.runI.rrd)")
-    p.set_defaults(func=run)
-
-
-def _viz_available() -> bool:
-    try:
-        return importlib.util.find_spec("formation.viz") is not None
-    except ModuleNotFoundError:
-        return False
-
-
-def run(args: argparse.Namespace) -> int:
-    import jax
-
-    if args.float64:
-        jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
-
-    from formation.rollout import failure_name, run_keys, run_one
-    from formation.scenario import load
-    from formation.tasks import FAILED, NOT_REACHED, SUCCEEDED
-
-    record = bool(args.rerun or args.spawn)
-    if record and not _viz_available():
-        raise ValueError("visualization not installed (formation.viz is missing): drop --rerun/--spawn")
-    scenario = load(args.scenario)
-    key = run_keys(args.seed, args.run, 1)[0]
-    with status_line(f"{scenario.name}: compiling and flying run {args.run} of seed {args.seed}"):
-        out = run_one(scenario, key, record=record, dtype=jnp.float64 if args.float64 else jnp.float32)
-
-    print(f"{scenario.name}: {scenario.description}")
-    print(f"seed {args.seed}, run {args.run}: {'SUCCESS' if out['success'] else 'FAILURE'} at t = {float(out['end_time_s']):.1f} s")
-    print()
-    print(f"{'phase':<16} {'task':<12} {'outcome':<22} {'start s':>8} {'end s':>8} {'time s':>8}")
-    for p, ph in enumerate(scenario.phases):
-        status = int(out["phase_status"][p])
-        if status == SUCCEEDED:
-            outcome = "succeeded"
-        elif status == FAILED:
-            outcome = f"failed: {failure_name(out['phase_failure'][p])}"
-        elif status == NOT_REACHED:
-            outcome = "not reached"
-        else:
-            outcome = "active"
-        cells = [_fmt(out["phase_start_s"][p]), _fmt(out["phase_end_s"][p]), _fmt(out["phase_time_s"][p])]
-        print(f"{ph.name:<16} {ph.task:<12} {outcome:<22} {cells[0]:>8} {cells[1]:>8} {cells[2]:>8}")
-    print()
-    print(f"{'agent':<12} {'p0 bar':>8} {'p bar':>8} {'air kg':>8} {'collisions':>10} {'edge hits':>9}  state")
-    for i, name in enumerate(scenario.agent_names):
-        state = "grounded" if out["grounded"][i] else ("lost" if out["lost"][i] else "flying")
-        print(
-            f"{name:<12} {float(out['initial_pressure_bar'][i]):8.1f} {float(out['final_pressure_bar'][i]):8.1f} "
-            f"{float(out['air_used_kg'][i]):8.4f} {int(out['collision_count'][i]):10d} {int(out['edge_hit_count'][i]):9d}  {state}"
-        )
-    if args.dispersion:
-        from formation.sweep.runner import param_column
-
-        # Named as the sweep's param.* columns (agents and phases by name).
-        disp = {param_column(scenario, k[len("dispersion/"):])[len("param."):]: float(v)
-                for k, v in out.items() if k.startswith("dispersion/")}
-        if disp:
-            print()
-            for k, v in disp.items():
-                print(f"{k:<36} {v:12.5g}")
-    if record:
-        from formation.viz import record_rollout
-        from formation.viz.recorder import display_available
-        from formation.viz.runs import run_recording_id
-
-        path = args.rerun
-        if args.spawn and path is None and not display_available():
-            path = Path(f"{scenario.name}.seed{args.seed}.run{args.run}.rrd")  # keep what --spawn would show
-        with status_line(f"writing the recording of run {args.run}"):
-            path = record_rollout(out, scenario, path=path, spawn=args.spawn,
-                                  recording_id=run_recording_id(scenario.name, args.seed, args.run))
-        if path is not None:
-            print(f"\nrecorded to {path}")
-    return 0 if bool(out["success"]) else 1
-
-
-def _fmt(x) -> str:
-    x = float(x)
-    return "-" if math.isnan(x) else f"{x:.1f}"
+    p.set_defaults(func=deferred("run"))

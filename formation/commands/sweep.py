@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from formation.commands import args as args_
+from formation.commands import deferred
 
 EPILOG = """\
 dispersions (--vary, repeatable; docs/sweeps.md):
@@ -54,38 +54,4 @@ def add_parser(subparsers) -> None:
     p.add_argument("--rerun", type=args_.output_file, default=None, metavar="FILE.rrd", help="where --record-run writes (default <stem>.run<I>.rrd)")
     p.add_argument("--out", type=args_.output_file, required=True, metavar="FILE.parquet", help="results file")
     p.add_argument("--quiet", action="store_true", help="no progress bar or status lines")
-    p.set_defaults(func=run)
-
-
-def run(args) -> int:
-    from pathlib import Path
-
-    from formation.sweep import make_spec, run_sweep
-    from formation.sweep.spec import parse_ids
-    from formation.sweep.stats import format_summary
-
-    spec = make_spec(
-        args.scenario, runs=args.runs, seed=args.seed, vary=tuple(args.vary), policy=args.policy,
-        chunk_size=args.chunk_size,
-    )
-    trajectories = parse_ids(args.trajectories, spec.n_runs)
-    if args.record_run is not None and not 0 <= args.record_run < spec.n_runs:
-        raise ValueError(f"--record-run {args.record_run} is outside 0..{spec.n_runs - 1}")
-    if args.rerun and args.record_run is None:
-        raise ValueError("--rerun needs --record-run I")
-    result = run_sweep(
-        spec, args.out, backend=args.backend, address=args.address, num_cpus=args.num_cpus,
-        resume=args.resume, trajectories=trajectories, progress=not args.quiet,
-        connect_timeout_s=args.connect_timeout,
-    )
-    print(format_summary(result.summary))
-    print(f"\nwrote {result.path} ({spec.n_runs} rows; {result.timing_line()})")
-    if result.trajectories_path:
-        print(f"wrote {result.trajectories_path} (trajectories of runs {args.trajectories})")
-    if args.record_run is not None:
-        from formation.viz.sweep_record import record_rerun
-
-        rrd = Path(args.rerun) if args.rerun else Path(args.out).with_name(f"{Path(args.out).stem}.run{args.record_run}.rrd")
-        msg = record_rerun(spec, args.record_run, rrd, progress=not args.quiet)
-        print(msg, file=sys.stderr if msg.startswith("skipped") else sys.stdout)
-    return 0
+    p.set_defaults(func=deferred("sweep"))

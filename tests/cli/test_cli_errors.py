@@ -137,7 +137,7 @@ def test_ray_init_that_hangs_is_cut_at_the_timeout():
 
 
 def test_internal_error_is_status_3_with_a_traceback(monkeypatch, capsys):
-    from formation.commands import openloop
+    from formation.commands.bodies import openloop
 
     def broken(args):
         raise ZeroDivisionError("a bug")

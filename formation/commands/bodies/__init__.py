@@ -1,0 +1,1 @@
+"""What each ``formation`` subcommand does (imported when it runs: ``formation.commands.deferred``)."""

@@ -1,0 +1,20 @@
+"""The body of ``formation report`` (its parser: ``formation.commands.report``)."""
+
+from __future__ import annotations
+
+from formation.sweep.core import title_for
+from formation.sweep.figures import write_figures
+from formation.sweep.stats import format_summary, summarize
+from formation.sweep.store import SUMMARY_COLUMNS, read_results
+
+
+def run(args) -> int:
+    columns, meta = read_results(args.results, required=SUMMARY_COLUMNS)
+    print(format_summary(summarize(columns, title_for(meta))))
+    if meta.get("scenario_sha256"):
+        print(f"\nscenario sha256 {meta['scenario_sha256']}, formation {meta.get('version', '?')}")
+    if args.figures:
+
+        for path in write_figures(columns, args.figures, title=meta.get("scenario_name", "")):
+            print(f"wrote {path}")
+    return 0
