@@ -28,7 +28,7 @@ def test_override_reaches_the_scenario():
     assert sc.agents[0].position_m[0].low == 0.9
     assert all(d.value == 0.9 for d in sc.agents[3].thrust_scale)
     assert sc.agents[0].stuck_closed == (3,)
-    assert sc.sensing.position_std_m == 0.01
+    assert sc.sensing.position_std_m.value == 0.01  # sensing noise is dispersible (a Fixed value here)
 
 
 def test_per_thruster_and_controller_short_forms_expand():
@@ -59,7 +59,7 @@ def test_policy_override():
         ("agents.*.pressure_bar=uniform(100,400)", ["agents.*.pressure_bar", "must be <= 300"]),
         ("agents.s1.mass_kg=normal(1,1)", ["agents.s1.mass_kg", "support"]),
         ("tabel.tilt_mrad=1", ["tabel.tilt_mrad", "unknown field"]),
-        ("sensing.position_std_m=uniform(0,1)", ["sensing.position_std_m", "must be a number"]),
+        ("sensing.range_m=uniform(0,1)", ["sensing.range_m", "must be a number"]),
         ("agents.s1.position_m[5]=1.0", ["agents.s1.position_m[5]", "out of range"]),
         ("agents.s1.mass_kg", ["agents.s1.mass_kg", "NAME=DIST"]),
         ("agents.s1.mass_kg=", ["agents.s1.mass_kg=", "NAME=DIST"]),
