@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from formation.controllers import estimator
+from formation.controllers import cbf, estimator
 from formation.controllers.base import Gain, Policy, attitude_torque, clip_norm, common_limits, rot, saturate_wrench, to_body, to_inertial
 
 
@@ -53,7 +53,7 @@ def _rendezvous_raw(gains, obs, ctx):
     a = kv * (v_des + nu_mean)
     a = jnp.where(any_seen, a, 0.0)
     torque = gains["inertia_kg_m2"] * (-gains["k_yaw_rate"] * obs.velocity[2])
-    w = saturate_wrench(gains, gains["mass_kg"] * a, torque)
+    w = cbf.filter_wrench(gains, obs, saturate_wrench(gains, gains["mass_kg"] * a, torque))
     return jnp.where(ctx.active, w, 0.0)
 
 
@@ -100,7 +100,7 @@ def _formation(gains, obs, ctx, integ, est):
         gains, theta, obs.velocity[2], ctx.ref_pose[2], ctx.ref_velocity[2], ctx.ref_accel[2],
         gains["heading_omega_rad_s"], 1.0, gains["max_yaw_rate_rad_s"],
     )
-    w = saturate_wrench(gains, force, torque)
+    w = cbf.filter_wrench(gains, obs, saturate_wrench(gains, force, torque))
     return jnp.where(ctx.active, w, 0.0), integ
 
 
@@ -119,6 +119,7 @@ CONSENSUS_RENDEZVOUS = Policy(
         "max_speed_m_s": Gain(0.12, "largest closing speed the position loop asks for, m/s", lo=0.0, lo_open=True),
         "k_yaw_rate": Gain(1.0, "yaw-rate damping (own gyro), 1/s", lo=0.0),
         **estimator.gains(),
+        **cbf.gains(),
         **common_limits(),
     },
     act=rendezvous_act,
@@ -142,6 +143,7 @@ FORMATION_CONSENSUS = Policy(
         "integral_zone_m": Gain(0.3, "the integrator runs only while the slot errors are below this, m", lo=0.0),
         "max_integral_accel_m_s2": Gain(0.02, "largest acceleration of the integral term, m/s^2 (2 mrad of tilt)", lo=0.0),
         **estimator.gains(),
+        **cbf.gains(),
         **common_limits(),
     },
     act=formation_act,

@@ -33,7 +33,7 @@ from formation.controllers.base import (
     to_inertial,
     tracking_accel,
 )
-from formation.controllers import estimator
+from formation.controllers import cbf, estimator
 
 
 def _shape_gains():
@@ -42,6 +42,7 @@ def _shape_gains():
         "max_yaw_rate_rad_s": Gain(0.5, "largest yaw rate while far from the reference heading, rad/s", lo=0.0, lo_open=True),
         **integral_gains(0.2),
         **estimator.gains(),
+        **cbf.gains(),
         **common_limits(),
     }
 
@@ -79,7 +80,7 @@ def _track(gains, obs, ctx, kp, kv, kp_h, kv_h, integ):
     torque = attitude_torque(
         gains, theta, obs.velocity[2], ctx.ref_pose[2], ctx.ref_velocity[2], ctx.ref_accel[2], omega_h, zeta_h, gains["max_yaw_rate_rad_s"]
     )
-    wrench = saturate_wrench(gains, force, torque)
+    wrench = cbf.filter_wrench(gains, obs, saturate_wrench(gains, force, torque))
     return jnp.where(ctx.active, wrench, 0.0), integ
 
 
