@@ -144,6 +144,12 @@ class ThrusterParams:
             centre and assumes the centre of mass there (``docs/model.md``).
         stuck_closed: ``(N,)`` bool, the valve never opens.
         stuck_open: ``(N,)`` bool, the valve is always open (wins over stuck_closed).
+        fault_start_s: ``(N,)`` simulated time from which a thruster's fault
+            (``stuck_closed`` / ``stuck_open``) acts, s. Default 0: from the
+            start of the run (``docs/scenarios.md``, "Faults"); before it the
+            valve works. Applied by the world's step
+            (:func:`formation.pwm.faults_begun`); the one-slider functions of
+            :mod:`formation.slider` have no clock and apply faults from t = 0.
     """
 
     position_m: jnp.ndarray
@@ -154,6 +160,7 @@ class ThrusterParams:
     com_offset_m: jnp.ndarray
     stuck_closed: jnp.ndarray
     stuck_open: jnp.ndarray
+    fault_start_s: jnp.ndarray
 
     @property
     def count(self) -> int:
@@ -293,6 +300,7 @@ def thrusters_from_layout(position_m, nozzle_angle_rad, max_thrust_n=PAPER_MAX_T
         com_offset_m=jnp.zeros((2,), dtype),
         stuck_closed=jnp.zeros((n,), bool),
         stuck_open=jnp.zeros((n,), bool),
+        fault_start_s=jnp.zeros((n,), dtype),
     )
 
 

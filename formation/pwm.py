@@ -16,7 +16,9 @@ Promises:
   The pattern is a float in ``[0, 1]``, differentiable in the command inside
   ``(0, T_max)`` (``docs/model.md``, "Actuation and gradients").
 * :func:`control_pattern` gives either pattern for every substep of a control
-  step; :func:`apply_faults` applies stuck valves to either.
+  step; :func:`apply_faults` applies stuck valves to either, from each
+  fault's onset (:func:`faults_begun`: a fault acts in the substeps that start
+  at or after its ``fault_start_s``, to half a substep).
 """
 
 from __future__ import annotations
@@ -90,13 +92,36 @@ def control_pattern(
     return valve_open(on[None], index, timing)
 
 
-def apply_faults(open_: jnp.ndarray, stuck_closed: jnp.ndarray, stuck_open: jnp.ndarray) -> jnp.ndarray:
+def faults_begun(fault_start_s: jnp.ndarray, time_s: jnp.ndarray, timing: Timing) -> jnp.ndarray:
+    """Whether each thruster's fault has begun, in every substep of a control step.
+
+    Args:
+        fault_start_s: ``(..., N)`` onset of each thruster's fault, s.
+        time_s: the control step's start time, s (scalar).
+        timing: the static time grid.
+
+    Returns:
+        ``(S, ..., N)`` bool: substep ``j`` starts at ``time_s + j dt`` at or
+        after the onset (half a substep of tolerance, so an onset on the grid
+        is not shifted by float drift in the clock).
+    """
+    s_count = timing.substeps_per_control
+    j = jnp.arange(s_count, dtype=fault_start_s.dtype).reshape((s_count,) + (1,) * fault_start_s.ndim)
+    t = jnp.asarray(time_s, fault_start_s.dtype) + j * timing.substep_dt_s
+    return t >= fault_start_s[None] - 0.5 * timing.substep_dt_s
+
+
+def apply_faults(open_: jnp.ndarray, stuck_closed: jnp.ndarray, stuck_open: jnp.ndarray, begun: jnp.ndarray | None = None) -> jnp.ndarray:
     """Valve state after faults: stuck-open wins over stuck-closed.
 
     ``open_`` is a bool pattern or a float open fraction (``"average"``
     actuation); a stuck-open valve is then fully open (1), a stuck-closed one
-    shut (0).
+    shut (0). ``begun`` (broadcast against ``open_``, e.g. from
+    :func:`faults_begun`) limits the faults to where they have begun; ``None``:
+    everywhere (a fault from t = 0).
     """
+    if begun is not None:
+        stuck_closed, stuck_open = stuck_closed & begun, stuck_open & begun
     if open_.dtype == jnp.bool_:
         return (open_ & ~stuck_closed) | stuck_open
     return jnp.where(stuck_open, 1.0, jnp.where(stuck_closed, 0.0, open_)).astype(open_.dtype)

@@ -123,7 +123,30 @@ class Choice:
         return f"choice([{', '.join(repr(v) for v in self.values)}])"
 
 
-Dist = Fixed | Uniform | Normal | Choice
+@dataclasses.dataclass(frozen=True)
+class Bernoulli:
+    """1 with probability ``p``, else 0 (whether a fault happens; not a file syntax:
+    the fault tables' ``probability`` and ``stuck = "random"`` make it)."""
+
+    p: float
+
+    @property
+    def support(self) -> tuple[float, float]:
+        return (0.0 if self.p < 1 else 1.0, 1.0 if self.p > 0 else 0.0)
+
+    @property
+    def nominal(self) -> float:
+        return self.p
+
+    @property
+    def dispersed(self) -> bool:
+        return 0.0 < self.p < 1.0
+
+    def __str__(self) -> str:
+        return f"bernoulli({self.p!r})"
+
+
+Dist = Fixed | Uniform | Normal | Choice | Bernoulli
 
 
 def _parse_choice(where: Where, raw, items, *, lo, hi, lo_open, hi_open, scale) -> Choice:
@@ -212,6 +235,9 @@ def draw(dist: Dist, key: jax.Array, dtype) -> jnp.ndarray:
     if isinstance(dist, Choice):
         i = jax.random.randint(key, (), 0, len(dist.values))
         return jnp.asarray(dist.values, dtype)[i]
+    if isinstance(dist, Bernoulli):
+        # u in [0, 1): p = 1 always gives 1, p = 0 never does.
+        return (jax.random.uniform(key, (), dtype) < dist.p).astype(dtype)
     if isinstance(dist, Uniform):
         u = jax.random.uniform(key, (), dtype)
         return jnp.asarray(dist.low, dtype) + jnp.asarray(dist.high - dist.low, dtype) * u

@@ -17,7 +17,6 @@ import zlib
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from formation.params import (
     PlatformParams,
@@ -30,6 +29,7 @@ from formation.params import (
 from formation.controllers import POLICIES
 from formation.pytree import pytree_dataclass
 from formation.scenario.dist import Dist, draw
+from formation.scenario.faults import fault_fields, thruster_masks
 from formation.scenario.schema import N_THRUSTERS, SENSING_NOISE_FIELDS, ControllerSpec, Scenario
 from formation.world import default_world_params, initial_world_state
 
@@ -94,6 +94,7 @@ def dispersed_fields(scenario: Scenario) -> tuple[tuple[str, Dist], ...]:
         out += [(f"{p}.thrust_scale[{k}]", d) for k, d in enumerate(a.thrust_scale)]
         out += [(f"{p}.misalignment_deg[{k}]", d) for k, d in enumerate(a.misalignment_deg)]
         out += [(f"{p}.com_offset_mm[{k}]", a.com_offset_mm[k]) for k in range(2)]
+        out += fault_fields(p, a.faults)
     return tuple(out)
 
 
@@ -113,16 +114,14 @@ def slider_params(scenario: Scenario, values: dict, dtype) -> SliderParams:
     for i, a in enumerate(scenario.agents):
         p = f"agents[{i}]"
         th = paper_thrusters(dtype)
-        closed = np.zeros(N_THRUSTERS, bool)
-        opened = np.zeros(N_THRUSTERS, bool)
-        closed[[n - 1 for n in a.stuck_closed]] = True
-        opened[[n - 1 for n in a.stuck_open]] = True
+        closed, opened, start = thruster_masks(a.stuck_closed, a.stuck_open, p, a.faults, values, dtype)
         th = th.replace(
             thrust_scale=jnp.stack([values[f"{p}.thrust_scale[{k}]"] for k in range(N_THRUSTERS)]),
             misalignment_rad=jnp.deg2rad(jnp.stack([values[f"{p}.misalignment_deg[{k}]"] for k in range(N_THRUSTERS)])),
             com_offset_m=1e-3 * jnp.stack([values[f"{p}.com_offset_mm[{k}]"] for k in range(2)]),
-            stuck_closed=jnp.asarray(closed),
-            stuck_open=jnp.asarray(opened),
+            stuck_closed=closed,
+            stuck_open=opened,
+            fault_start_s=start,
         )
         platform = PlatformParams(
             mass_kg=values[f"{p}.mass_kg"], inertia_kg_m2=values[f"{p}.inertia_kg_m2"], radius_m=jnp.asarray(PAPER_DIAMETER_M / 2, dtype)

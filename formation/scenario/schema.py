@@ -106,6 +106,26 @@ class ControllerSpec:
 
 
 @dataclasses.dataclass(frozen=True)
+class FaultSpec:
+    """A Bernoulli thruster fault of one agent (``[[agents.faults]]``).
+
+    Attributes:
+        happens: :class:`~formation.scenario.dist.Bernoulli` of the file's
+            ``probability`` (1: the fault happens in every run).
+        thruster: the failing thruster's number 1..8 (a ``Fixed`` or a
+            ``Choice`` of thruster numbers; default: any of the eight).
+        stuck_open: 1 stuck open, 0 stuck closed (``Fixed``), or
+            ``Bernoulli(0.5)`` for ``stuck = "random"``.
+        start_s: onset, s of simulated time from the run's start (dispersible).
+    """
+
+    happens: Dist
+    thruster: Dist
+    stuck_open: Dist
+    start_s: Dist = Fixed(0.0)
+
+
+@dataclasses.dataclass(frozen=True)
 class AgentSpec:
     """One slider (``[[agents]]``).
 
@@ -121,7 +141,9 @@ class AgentSpec:
         misalignment_deg: ``(8,)`` nozzle misalignment per thruster, deg.
         com_offset_mm: ``(x, y)`` centre of mass from the geometric centre,
             body frame, mm (dispersible; ``formation fit`` writes it).
-        stuck_closed, stuck_open: thruster numbers 1..8 with valve faults.
+        stuck_closed, stuck_open: thruster numbers 1..8 with valve faults
+            (from t = 0, in every run).
+        faults: Bernoulli faults (:class:`FaultSpec`), each drawn per run.
         controller: default controller (phases may override it).
     """
 
@@ -138,6 +160,7 @@ class AgentSpec:
     com_offset_mm: tuple[Dist, Dist] = (Fixed(0.0), Fixed(0.0))
     stuck_closed: tuple[int, ...] = ()
     stuck_open: tuple[int, ...] = ()
+    faults: tuple[FaultSpec, ...] = ()
     controller: ControllerSpec = ControllerSpec("idle")
 
 

@@ -18,6 +18,7 @@ from formation.errors import Where, array, check_table, integer, number, string
 from formation.params import PAPER_DIAMETER_M, PAPER_INERTIA_KG_M2, PAPER_MASS_KG, Timing
 from formation.scenario.controllers import parse_controller
 from formation.scenario.dist import Dist, parse_dist
+from formation.scenario.faults import parse_faults
 from formation.scenario.schema import N_THRUSTERS, AgentSpec, DisturbanceSpec, SensingSpec, TableSpec
 
 #: The tank's rated pressure (paper, Sec. "Air Management System"), bar.
@@ -44,6 +45,7 @@ AGENT_FIELDS = (
     "com_offset_mm",
     "stuck_closed",
     "stuck_open",
+    "faults",
     "controller",
 )
 
@@ -166,6 +168,7 @@ def parse_agents(w: Where, raw: Any, table: TableSpec) -> tuple[AgentSpec, ...]:
                 com_offset_mm=com,  # type: ignore[arg-type]
                 stuck_closed=closed,
                 stuck_open=opened,
+                faults=parse_faults(wa.key("faults"), a.get("faults", [])),
                 controller=parse_controller(wa.key("controller"), a.get("controller", "idle")),
             )
         )

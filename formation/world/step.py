@@ -154,7 +154,7 @@ def step(
         pattern, new_buffer = full[:s_count], full[s_count:]
     else:
         new_buffer = state.delayed_valve_open
-    is_open = pwm.apply_faults(pattern, th.stuck_closed, th.stuck_open)
+    is_open = pwm.apply_faults(pattern, th.stuck_closed, th.stuck_open, pwm.faults_begun(th.fault_start_s, state.time_s, timing))
 
     # Constant over the control step: per-firing noise, and from it the
     # full-supply wrench and thrust of each substep; the rigid body and tilt.
@@ -255,7 +255,11 @@ def step_wrench(
     wrench = jnp.asarray(wrench, params.dtype)
     if wrench.shape != (params.n_agents, 3):
         raise ValueError(f"wrench must have shape ({params.n_agents}, 3), got {wrench.shape}")
-    result = jax.vmap(allocate)(params.slider.thrusters, wrench)
+    # The allocator knows a fault from its onset (at the step's start) on.
+    th = params.slider.thrusters
+    begun = state.time_s >= th.fault_start_s - 0.5 * params.slider.timing.substep_dt_s
+    th = th.replace(stuck_closed=th.stuck_closed & begun, stuck_open=th.stuck_open & begun)
+    result = jax.vmap(allocate)(th, wrench)
     new_state, events = step(params, state, result.thrust_n, key=key)
     saturated = jnp.broadcast_to(jnp.asarray(result.saturated, bool), (params.n_agents,))
     return new_state, events.replace(saturated=saturated)
