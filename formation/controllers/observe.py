@@ -11,11 +11,18 @@ Promises (``A`` agents, ``K`` neighbour slots):
   are constants, never statistics of the data. Task terms are computed from
   the agent's *noisy* own pose (what it would know on the table).
 * A terminated agent's row is all zero.
+* :func:`observation_bounds` gives each element's natural, finite bound
+  (``docs/env.md``, "Observation bounds") and :func:`clip` clips into them;
+  the env and the ``trained`` controllers both clip, so a policy sees on the
+  table exactly what it saw in training.
 """
 
 from __future__ import annotations
 
+import math
+
 import jax.numpy as jnp
+import numpy as np
 
 from formation.dynamics import body_velocity
 from formation.world import Observation, wrap_angle
@@ -167,3 +174,88 @@ def flatten(obs: Observation, ctx, table_size_m, duration_s: float, done) -> jnp
     n_agents = own.shape[0]
     out = jnp.concatenate([own, task, slots.reshape(n_agents, -1)], axis=-1)
     return jnp.where(done[:, None], 0.0, out).astype(dtype)
+
+
+#: Bound of every scaled velocity / yaw-rate element (in units of
+#: :data:`VELOCITY_SCALE_M_S` / :data:`YAW_RATE_SCALE_RAD_S`): 5 x 0.5 = 2.5 m/s
+#: and 2.5 rad/s. The paper's Slider (0.7 N thrusters, ~10 kg) crosses a 4 m table
+#: well below that; faster values are clipped.
+RATE_BOUND = 5.0
+
+#: Element name -> kind of bound (:func:`bound`); slot elements by their slot name.
+BOUND_KIND = {
+    "own_x": "unit",
+    "own_y": "unit",
+    "own_cos_theta": "unit",
+    "own_sin_theta": "unit",
+    "own_v_x": "rate",
+    "own_v_y": "rate",
+    "own_r": "rate",
+    "own_pressure": "fraction",
+    "own_grounded": "fraction",
+    "task_active": "fraction",
+    "goal_dx": "metric",
+    "goal_dy": "metric",
+    "goal_cos_dtheta": "unit",
+    "goal_sin_dtheta": "unit",
+    "goal_v_x": "rate",
+    "goal_v_y": "rate",
+    "goal_r": "rate",
+    "has_partner": "fraction",
+    "port_cos": "unit",
+    "port_sin": "unit",
+    "partner_port_cos": "unit",
+    "partner_port_sin": "unit",
+    "phase_progress": "fraction",
+    "mask": "fraction",
+    "dx": "metric",
+    "dy": "metric",
+    "cos_dtheta": "unit",
+    "sin_dtheta": "unit",
+    "dv_x": "rate",
+    "dv_y": "rate",
+}
+
+
+def table_diagonal_m(table_size_m) -> float:
+    """The (nominal) table's diagonal, m: the bound of every metric offset."""
+    x, y = (float(v) for v in np.asarray(table_size_m).reshape(2))
+    return float(math.hypot(x, y))
+
+
+def bound(kind: str, diag_m: float) -> tuple[float, float]:
+    """``(low, high)`` of one kind of element: ``unit`` [-1, 1], ``fraction``
+    [0, 1], ``rate`` +-:data:`RATE_BOUND`, ``metric`` +-``diag_m``."""
+    return {
+        "unit": (-1.0, 1.0),
+        "fraction": (0.0, 1.0),
+        "rate": (-RATE_BOUND, RATE_BOUND),
+        "metric": (-diag_m, diag_m),
+    }[kind]
+
+
+def observation_bounds(n_slots: int, table_size_m) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` float32 ``(D,)`` of the observation vector on a table of
+    nominal size ``table_size_m`` (m; static, not a dispersed draw)."""
+    diag = table_diagonal_m(table_size_m)
+    names = element_names(n_slots)
+    pairs = [bound(BOUND_KIND[n.split("_", 1)[1] if n.startswith("slot") else n], diag) for n in names]
+    low, high = np.array(pairs, np.float32).T
+    return low, high
+
+
+def clip(obs, table_size_m):
+    """``obs (..., D)`` clipped into :func:`observation_bounds` (same dtype).
+
+    ``table_size_m`` is the nominal table (a tuple, or an array: traceable,
+    as the ``trained`` controllers' gains carry it)."""
+    n_slots = (obs.shape[-1] - OWN_SIZE - TASK_SIZE) // SLOT_SIZE
+    names = element_names(n_slots)
+    kinds = [BOUND_KIND[n.split("_", 1)[1] if n.startswith("slot") else n] for n in names]
+    metric = np.array([k == "metric" for k in kinds])
+    low, high = np.array([bound(k, 0.0) for k in kinds], np.float32).T  # metric rows filled below
+    size = jnp.asarray(table_size_m, obs.dtype)
+    diag = jnp.sqrt(jnp.sum(size * size))
+    low = jnp.where(metric, -diag, jnp.asarray(low, obs.dtype))
+    high = jnp.where(metric, diag, jnp.asarray(high, obs.dtype))
+    return jnp.clip(obs, low, high)

@@ -8,7 +8,8 @@ Promises:
   directory, or a file name in ``policies/trained/``.
 * ``prepare`` loads the file once (outside traced code) into gain arrays;
   ``act`` rebuilds the agent's observation vector exactly as the env does
-  (:func:`formation.controllers.observe.flatten`) and runs the actor's mean action.
+  (:func:`formation.controllers.observe.flatten`, clipped into the env's
+  bounds by :func:`formation.controllers.observe.clip`) and runs the actor's mean action.
   ``trained`` scales it by the wrench reach stored in the file (newtons);
   ``trained_motion`` takes the argmax motion.
 * ``validate`` fails a scenario whose file is missing or was trained in
@@ -57,7 +58,8 @@ def _actor_out(gains, obs, ctx):
     one = lambda x: jnp.asarray(x)[None]  # noqa: E731
     o1 = jax.tree.map(one, obs)
     c1 = jax.tree.map(one, ctx)
-    x = observe.flatten(o1, c1, gains["table_size_m"], gains["duration_s"], jnp.zeros((1,), bool))[0]
+    x = observe.flatten(o1, c1, gains["table_size_m"], gains["duration_s"], jnp.zeros((1,), bool))
+    x = observe.clip(x, gains["table_size_m"])[0]  # the env's bounds (the file's nominal table)
     n = len([k for k in gains if k.startswith("actor/") and k.endswith("/w")])
     for i in range(n):
         x = x.astype(jnp.float32) @ gains[f"actor/{i}/w"] + gains[f"actor/{i}/b"]

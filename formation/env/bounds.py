@@ -17,83 +17,32 @@ Promises (``A`` agents, ``K`` neighbour slots, ``D`` observation length):
 
 from __future__ import annotations
 
-import math
-
 import jax.numpy as jnp
 import numpy as np
 
 from formation.controllers import observe
 from formation.dynamics import body_velocity
 
-#: Bound of every scaled velocity / yaw-rate element (in units of
-#: ``observe.VELOCITY_SCALE_M_S`` / ``YAW_RATE_SCALE_RAD_S``): 5 x 0.5 = 2.5 m/s
-#: and 2.5 rad/s. The paper's Slider (0.7 N thrusters, ~10 kg) crosses a 4 m table
-#: well below that; faster values are clipped.
-RATE_BOUND = 5.0
-
-#: Element name -> kind of bound (see :func:`_bound`). Slot elements by their slot name.
-_KIND = {
-    "own_x": "unit",
-    "own_y": "unit",
-    "own_cos_theta": "unit",
-    "own_sin_theta": "unit",
-    "own_v_x": "rate",
-    "own_v_y": "rate",
-    "own_r": "rate",
-    "own_pressure": "fraction",
-    "own_grounded": "fraction",
-    "task_active": "fraction",
-    "goal_dx": "metric",
-    "goal_dy": "metric",
-    "goal_cos_dtheta": "unit",
-    "goal_sin_dtheta": "unit",
-    "goal_v_x": "rate",
-    "goal_v_y": "rate",
-    "goal_r": "rate",
-    "has_partner": "fraction",
-    "port_cos": "unit",
-    "port_sin": "unit",
-    "partner_port_cos": "unit",
-    "partner_port_sin": "unit",
-    "phase_progress": "fraction",
-    "mask": "fraction",
-    "dx": "metric",
-    "dy": "metric",
-    "cos_dtheta": "unit",
-    "sin_dtheta": "unit",
-    "dv_x": "rate",
-    "dv_y": "rate",
-}
+#: Re-exported from :mod:`formation.controllers.observe`, where the
+#: observation's bounds live beside its elements (the ``trained`` controllers clip too).
+RATE_BOUND = observe.RATE_BOUND
+_bound = observe.bound
 
 
 def table_diagonal_m(scenario) -> float:
     """The nominal table's diagonal, m: the bound of every metric offset."""
-    x, y = scenario.table.size_m
-    return float(math.hypot(x, y))
-
-
-def _bound(kind: str, diag_m: float) -> tuple[float, float]:
-    return {
-        "unit": (-1.0, 1.0),
-        "fraction": (0.0, 1.0),
-        "rate": (-RATE_BOUND, RATE_BOUND),
-        "metric": (-diag_m, diag_m),
-    }[kind]
+    return observe.table_diagonal_m(scenario.table.size_m)
 
 
 def observation_bounds(scenario, n_slots: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(low, high)`` float32 ``(D,)`` of the observation vector."""
-    diag = table_diagonal_m(scenario)
-    names = observe.element_names(n_slots)
-    pairs = [_bound(_KIND[n.split("_", 1)[1] if n.startswith("slot") else n], diag) for n in names]
-    low, high = np.array(pairs, np.float32).T
-    return low, high
+    """``(low, high)`` float32 ``(D,)`` of the observation vector
+    (:func:`formation.controllers.observe.observation_bounds` on the nominal table)."""
+    return observe.observation_bounds(n_slots, scenario.table.size_m)
 
 
 def clip_observation(obs, scenario, n_slots: int):
     """``obs (A, D)`` clipped into :func:`observation_bounds` (same dtype)."""
-    low, high = observation_bounds(scenario, n_slots)
-    return jnp.clip(obs, jnp.asarray(low, obs.dtype), jnp.asarray(high, obs.dtype))
+    return observe.clip(obs, scenario.table.size_m)
 
 
 #: (name, meaning) of one agent's block of the global state (ground truth, table frame).

@@ -16,3 +16,10 @@ MODES = ("wrench", "duty", "motion")
 @functools.lru_cache(maxsize=None)
 def adapter(name: str, mode: str = "wrench", render_mode: str | None = None):
     return parallel_env(scenario=name, action_mode=mode, render_mode=render_mode)
+
+
+def fresh(name: str, mode: str = "wrench", **options):
+    """A new adapter (for tests that need separate instances). Its kernels
+    are the cached ones of :func:`formation.env.parallel.kernels`: no compile
+    once :func:`adapter` built the scenario."""
+    return parallel_env(scenario=name, action_mode=mode, **options)

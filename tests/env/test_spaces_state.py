@@ -126,3 +126,30 @@ def test_functional_wrong_shape_raises(started, mode, shape):
     env = FormationEnv(SMALL, make_config(action_mode=mode))
     with pytest.raises(ValueError, match=f"{mode} actions must have shape"):
         env.command(started, jnp.zeros(shape))
+
+
+def test_trained_controller_sees_the_envs_clipped_observation(small_env):
+    """The ``trained`` policies rebuild the observation as the env does,
+    clipped into the same bounds: with an identity "actor" the network's input
+    equals the env's observation, also for a slider faster than the rate bound."""
+    from formation import pipeline
+    from formation.controllers import trained
+
+    _, state = small_env.reset(jax.random.PRNGKey(2))
+    fast = state.world.sliders.state.at[:, 3].set(4.0)  # 4 m/s body v_x: beyond RATE_BOUND x 0.5 m/s
+    state = state.replace(world=state.world.replace(sliders=state.world.sliders.replace(state=fast)))
+    key = jax.random.PRNGKey(3)
+    env_obs, _ = small_env._observe(state.world_params, state.world, state.timeline, state.done, key=key)
+    d = small_env.obs_size
+    gains = {
+        "actor/0/w": jnp.eye(d, dtype=jnp.float32),
+        "actor/0/b": jnp.zeros((d,), jnp.float32),
+        "table_size_m": jnp.asarray(small_env.scenario.table.size_m, jnp.float32),
+        "duration_s": jnp.asarray(small_env.duration_s, jnp.float32),
+    }
+    raw, ctx = pipeline.perceive(small_env.scenario, state.world_params, state.world, state.timeline, key=key)
+    seen = jax.vmap(trained._actor_out, in_axes=(None, 0, 0))(gains, raw, ctx)
+    low, high = small_env.observation_bounds
+    assert float(jnp.max(jnp.abs(env_obs[:, 4]))) == pytest.approx(float(high[4]))  # the clip acted
+    np.testing.assert_allclose(np.asarray(seen), np.asarray(env_obs), atol=STATE_TOL)
+    assert np.all(np.asarray(seen) >= low) and np.all(np.asarray(seen) <= high)
