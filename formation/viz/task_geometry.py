@@ -21,6 +21,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from formation.tasks import paths
+
 
 def _u(angle):
     return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
@@ -82,7 +84,12 @@ def task_geometry(
             t = tp[rows]
             if c.reference == "leader":
                 centre = s[:, c.leader, :2]
-                phi = s[:, c.leader, 2] + c.rotation_rad
+                phi = s[:, c.leader, 2]  # the leader's heading is the frame's rotation
+            elif c.path is not None:
+                start = np.asarray([c.centre_m[0], c.centre_m[1], c.rotation_rad])
+                frame = [paths.evaluate(c.path, start, tk) for tk in t]
+                centre = np.asarray([f[0] for f in frame], np.float64)
+                phi = np.asarray([f[3] for f in frame], np.float64)
             else:
                 centre = np.asarray(c.centre_m)[None] + np.asarray(c.velocity_m_s)[None] * t[:, None]
                 phi = c.rotation_rad + c.rotation_rate_rad_s * t
