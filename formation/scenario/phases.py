@@ -17,7 +17,9 @@ from formation.scenario.schema import PhaseSpec, TableSpec
 from formation.scenario.sections import RADIUS_M
 from formation.tasks import TASKS, ParseContext
 
-PHASE_FIELDS = ("name", "task", "timeout_s", "agents", "controllers")
+PHASE_FIELDS = ("name", "task", "timeout_s", "advance", "agents", "controllers")
+#: How a phase ends (docs/scenarios.md, "[[phases]]").
+ADVANCE_MODES = ("on_success", "at_timeout")
 
 
 def parse_phases(w: Where, raw: Any, agents, table: TableSpec, duration: float) -> tuple[PhaseSpec, ...]:
@@ -38,6 +40,9 @@ def parse_phases(w: Where, raw: Any, agents, table: TableSpec, duration: float) 
         check_table(wp, p, PHASE_FIELDS + task.fields)
         label = string(wp.key("name"), p.get("name", f"{task_name}{i}"))
         timeout = number(wp.key("timeout_s"), p.get("timeout_s", duration), lo=0.0, lo_open=True)
+        advance = string(wp.key("advance"), p.get("advance", "on_success"), choices=ADVANCE_MODES)
+        if advance == "at_timeout" and "timeout_s" not in p:
+            wp.key("advance").fail(advance, "needs timeout_s (the time the phase lasts)")
         if "agents" in p:
             wa = wp.key("agents")
             array(wa, p["agents"], min_length=1)
@@ -62,7 +67,8 @@ def parse_phases(w: Where, raw: Any, agents, table: TableSpec, duration: float) 
         criteria = task.parse(wp, task_raw, ctx, participants)
         phases.append(
             PhaseSpec(
-                name=label, task=task_name, timeout_s=timeout, agents=participants, criteria=criteria, controllers=tuple(controllers)
+                name=label, task=task_name, timeout_s=timeout, agents=participants, criteria=criteria,
+                controllers=tuple(controllers), advance=advance,
             )
         )
     return tuple(phases)

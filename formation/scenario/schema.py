@@ -176,6 +176,9 @@ class PhaseSpec:
         criteria: the task's validated spec (a frozen object of the task).
         controllers: ``(A,)`` controller of every agent during this phase (the
             agent's default unless ``[phases.controllers]`` overrides it).
+        advance: ``"on_success"`` (the phase ends when its task succeeds) or
+            ``"at_timeout"`` (it lasts ``timeout_s`` and then goes on if its
+            task succeeded at some step; :mod:`formation.tasks.timeline`).
     """
 
     name: str
@@ -184,6 +187,7 @@ class PhaseSpec:
     agents: tuple[int, ...]
     criteria: Any
     controllers: tuple[ControllerSpec, ...]
+    advance: str = "on_success"
 
 
 @dataclasses.dataclass(frozen=True)

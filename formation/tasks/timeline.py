@@ -14,6 +14,11 @@ Promises (one environment, ``P`` phases, ``A`` agents; pure, jittable and
   over success) or, failing that, when its ``timeout_s`` has passed without
   success (``Failure.TIMEOUT``; compared with a tolerance of a thousandth of
   a control step, so float drift in the clock does not shift it by a step).
+* A phase with ``advance = "at_timeout"`` is not ended by its task's
+  success: it lasts its ``timeout_s`` and then *succeeds* if its task
+  succeeded at some step of it (``success_s``: the first such time), or
+  fails with ``Failure.TIMEOUT`` if it never did; a task failure still fails
+  it at once.
 * Success starts the next phase at once: its task's ``init`` on the world
   state after the step, and its phase clock starts then. A failure, or the
   last phase's success, ends the timeline (``phase == P``); after that
@@ -57,7 +62,7 @@ class TimelineState:
         failure: ``(P,)`` int32 :class:`~formation.tasks.base.Failure` code of each phase.
         start_s: ``(P,)`` time each phase started, s (NaN: not reached).
         end_s: ``(P,)`` time each phase ended, s (NaN: not ended).
-        success_s: ``(P,)`` time from each phase's start to its success, s (NaN: none).
+        success_s: ``(P,)`` time from each phase's start to its (first) success, s (NaN: none).
         task_states: tuple of each phase's task state.
     """
 
@@ -165,15 +170,20 @@ def step(scenario, tl: TimelineState, wp, ws, events) -> tuple[TimelineState, Ti
     p = jnp.minimum(tl.phase, n - 1)
     timeouts = jnp.asarray([ph.timeout_s for ph in phases], dtype)
     timed_out = phase_time >= timeouts[p] - TIMEOUT_TOLERANCE_STEPS * scenario.control_dt_s
-    failure = jnp.where((failure == 0) & timed_out & ~success, int(Failure.TIMEOUT), failure)
+    # "at_timeout" phases: success does not end them; at their timeout they
+    # succeed if the task ever succeeded in them.
+    timed = jnp.asarray([ph.advance == "at_timeout" for ph in phases], bool)[p]
+    ever = success | ~jnp.isnan(tl.success_s[p])
+    failure = jnp.where((failure == 0) & timed_out & ~jnp.where(timed, ever, success), int(Failure.TIMEOUT), failure)
     failed = active & (failure != 0)
-    succeeded = active & success & ~failed
+    succeeded = active & ~failed & jnp.where(timed, timed_out & ever, success)
+    first_success = active & success & ~failed & jnp.isnan(tl.success_s[p])
     judged = succeeded | failed
 
     status = tl.status.at[p].set(jnp.where(failed, FAILED, jnp.where(succeeded, SUCCEEDED, tl.status[p])))
     fail_codes = tl.failure.at[p].set(jnp.where(failed, failure, tl.failure[p]))
     end_s = tl.end_s.at[p].set(jnp.where(judged, now, tl.end_s[p]))
-    success_s = tl.success_s.at[p].set(jnp.where(succeeded, phase_time, tl.success_s[p]))
+    success_s = tl.success_s.at[p].set(jnp.where(first_success, phase_time, tl.success_s[p]))
     next_phase = jnp.where(succeeded, tl.phase + 1, jnp.where(failed, n, tl.phase))
 
     # Start the next phase: initialize its task on the current world state.

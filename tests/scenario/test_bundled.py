@@ -31,6 +31,7 @@ EXPECTED = {
     "formation_v1": "succeed",
     "chained_v1": "succeed",
     "leader_path_v1": "succeed",
+    "fault_hold_dock_v1": "succeed",
     "docking_low_air_v1": "ground",  # the budget too small, by design
     "goto_v1": "idle",  # the env's training scenario: no controller, it runs out of time
 }

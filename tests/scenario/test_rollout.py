@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from formation.rollout import run_batch, run_keys, run_one
-from formation.scenario import loads
+from formation.scenario import ScenarioError, loads
 from formation.tasks import FAILED, NOT_REACHED, SUCCEEDED, Failure
 
 TEXT = """
@@ -89,3 +89,59 @@ def test_run_one_matches_the_batch(recorded):
     for k in ("phase_status", "phase_end_s", "air_used_kg", "traj/state"):
         # Same key, batch of one: equal up to float32 reassociation across batch sizes.
         np.testing.assert_allclose(one[k], out[k][1], rtol=1e-5, atol=1e-6, err_msg=k)
+
+
+TIMED = """
+name = "timed_v1"
+duration_s = 20.0
+[disturbance]
+thrust_noise_std = 0.0
+[[agents]]
+name = "s"
+position_m = [2.0, 2.0]
+controller = { policy = "rc_script", gains = { valve_fraction = 0.0 } }
+[[phases]]
+name = "timed"
+task = "fly"
+duration_s = 2.0
+advance = "at_timeout"
+timeout_s = 5.0
+[[phases]]
+name = "plain"
+task = "fly"
+duration_s = 2.0
+[[phases]]
+name = "timed_short"
+task = "fly"
+duration_s = 10.0
+advance = "at_timeout"
+timeout_s = 3.0
+"""
+
+
+def test_timed_phases_last_their_timeout_and_go_on():
+    scenario = loads(TIMED, source="timed.toml")
+    assert [p.advance for p in scenario.phases] == ["at_timeout", "on_success", "at_timeout"]
+    out = run_one(scenario, run_keys(0, 0, 1)[0])
+    # Phase 0 succeeds (its task) at 2 s but lasts its 5 s; phase 1 ends on
+    # success as before; phase 2's task cannot succeed in its 3 s: timeout.
+    assert out["phase_status"].tolist() == [SUCCEEDED, SUCCEEDED, FAILED]
+    assert out["phase_failure"].tolist() == [0, 0, Failure.TIMEOUT]
+    np.testing.assert_allclose(out["phase_start_s"], [0.0, 5.0, 7.0])
+    np.testing.assert_allclose(out["phase_end_s"], [5.0, 7.0, 10.0])
+    assert out["phase_time_s"][0] == pytest.approx(2.0) and out["phase_time_s"][1] == pytest.approx(2.0)
+    assert np.isnan(out["phase_time_s"][2]) and not out["success"]
+
+
+@pytest.mark.parametrize(
+    "phase, message",
+    [
+        ('advance = "at_timeout"', 'phases[0].advance = "at_timeout": needs timeout_s'),
+        ('advance = "later"\ntimeout_s = 3.0', 'phases[0].advance = "later": must be one of: on_success, at_timeout'),
+    ],
+)
+def test_bad_advance_is_refused(phase, message):
+    text = TIMED.split("[[phases]]")[0] + f'[[phases]]\ntask = "fly"\nduration_s = 2.0\n{phase}\n'
+    with pytest.raises(ScenarioError) as exc:
+        loads(text, source="timed.toml")
+    assert f"timed.toml: {message}" in str(exc.value)
