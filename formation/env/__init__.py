@@ -24,6 +24,8 @@ _EXPORTS = {
     "FormationEnv": "formation.env.functional",
     "AutoReset": "formation.env.functional",
     "EnvState": "formation.env.functional",
+    "EnvParams": "formation.env.params",
+    "default_params": "formation.env.params",
     "FormationParallelEnv": "formation.env.parallel",
     "parallel_env": "formation.env.parallel",
     "env_names": "formation.env.registry",

@@ -23,6 +23,10 @@ Promises:
 * A step is :func:`formation.pipeline.advance` then
   :func:`formation.pipeline.perceive`, the functions the rollout flies.
 * The same key and actions give the same trajectory.
+* ``reset`` and ``step`` take optional gymnax-style ``params``
+  (:class:`~formation.env.params.EnvParams`: reward weights, dispersion and
+  noise scales, all arrays), so a sweep over them does not recompile;
+  ``None`` is :meth:`FormationEnv.default_params` (the static configuration).
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ from formation.controllers import observe
 from formation.env import actions as act_mod
 from formation.env import bounds
 from formation.env.config import EnvConfig
+from formation.env.params import EnvParams, default_params, sample_run
 from formation.pytree import pytree_dataclass, where_tree
 from formation.scenario import Scenario, load, sample
 from formation.scenario.schema import N_THRUSTERS
@@ -169,26 +174,39 @@ class FormationEnv:
         return bounds.state_vector(state, self.max_steps, len(self.scenario.phases), self.dtype)
 
     # --- the functional API ---------------------------------------------------
-    def _sample(self, key):
-        wp, ws, _run = sample(self.scenario, key, dtype=self.dtype)
-        return wp, ws
+    def default_params(self, **changes) -> EnvParams:
+        """The :class:`~formation.env.params.EnvParams` that fly as the static
+        configuration says, with ``changes`` by field name (reward weights by
+        name too): ``env.default_params(air_cost_per_g=0.2, sensing_noise=2.0)``."""
+        return default_params(self.config, **changes)
+
+    def _params(self, params) -> EnvParams:
+        return self.default_params() if params is None else params
+
+    def _sample(self, key, params=None):
+        if params is None:  # exactly the scenario's own draw
+            wp, ws, _run = sample(self.scenario, key, dtype=self.dtype)
+            return wp, ws
+        return sample_run(self.scenario, key, params, dtype=self.dtype)
 
     def _observe(self, wp, ws, tl, done, *, key):
         raw, ctx = pipeline.perceive(self.scenario, wp, ws, tl, key=key)
         obs = observe.flatten(raw, ctx, wp.table.size_m, self.duration_s, done)
         return bounds.clip_observation(obs, self.scenario, self.n_slots), ctx
 
-    def reset(self, key: Key) -> tuple[Observations, EnvState]:
+    def reset(self, key: Key, params: EnvParams | None = None) -> tuple[Observations, EnvState]:
         """Start an episode.
 
         Args:
             key: PRNG key (the run's dispersion and the first observation's noise).
+            params: optional :class:`~formation.env.params.EnvParams` (the
+                dispersion and noise scales act here, on the run's draw).
 
         Returns:
             ``(obs (A, D), state)``.
         """
         k_run, k_obs = jax.random.split(key)
-        wp, ws = self._sample(k_run)
+        wp, ws = self._sample(k_run, params)
         a, n = self.n_agents, self.n_thrusters
         tl = timeline.init(self.scenario, wp, ws)
         done = jnp.zeros((a,), bool)
@@ -207,7 +225,7 @@ class FormationEnv:
         return obs, state
 
     def step(
-        self, key: Key, state: EnvState, actions: Actions
+        self, key: Key, state: EnvState, actions: Actions, params: EnvParams | None = None
     ) -> tuple[Observations, EnvState, PerAgent, AgentFlags, AgentFlags, dict]:
         """Advance one control step.
 
@@ -215,6 +233,8 @@ class FormationEnv:
             key: PRNG key (thrust noise and observation noise).
             state: the environment's state.
             actions: ``(A,) + action_shape`` (see ``docs/env.md``).
+            params: optional :class:`~formation.env.params.EnvParams` (the
+                reward weights act here).
 
         Returns:
             ``(obs (A, D), state, rewards (A,), terminations (A,), truncations (A,), info)``
@@ -227,7 +247,7 @@ class FormationEnv:
         """
         magnitude_n, saturated = self.command(state, actions)
         invalid = act_mod.invalid_actions(self.config.action_mode, actions) & ~state.done
-        obs, new_state, rew, term, trunc, info = self.step_command(key, state, magnitude_n, saturated)
+        obs, new_state, rew, term, trunc, info = self.step_command(key, state, magnitude_n, saturated, params)
         return obs, new_state, rew, term, trunc, dict(info, invalid_action=invalid)
 
     def command(self, state: EnvState, actions: Actions) -> tuple[Magnitudes, AgentFlags]:
@@ -237,7 +257,7 @@ class FormationEnv:
         return act_mod.magnitudes(self.config.action_mode, state.world_params, actions, state.done)
 
     def step_command(
-        self, key: Key, state: EnvState, magnitude_n: Magnitudes, saturated: AgentFlags
+        self, key: Key, state: EnvState, magnitude_n: Magnitudes, saturated: AgentFlags, params: EnvParams | None = None
     ) -> tuple[Observations, EnvState, PerAgent, AgentFlags, AgentFlags, dict]:
         """The second half of :meth:`step`: the world, the timeline, rewards and
         observations from thruster magnitudes. Independent of the action mode
@@ -246,8 +266,7 @@ class FormationEnv:
         The step is :func:`formation.pipeline.advance` (the world and the
         phase machine, as in the rollout) and :func:`formation.pipeline.perceive`
         for the next observation."""
-        cfg = self.config
-        w = cfg.reward
+        w = self._params(params).reward
         wp, ws0 = state.world_params, state.world
         k_world, k_obs = jax.random.split(key)
         ws, tl, events, verdict = pipeline.advance(self.scenario, wp, ws0, state.timeline, magnitude_n, kind="magnitude", key=k_world)
@@ -356,19 +375,19 @@ class AutoReset:
     def __hash__(self) -> int:
         return hash(("autoreset", self.env))
 
-    def reset(self, key: Key) -> tuple[Observations, EnvState]:
-        obs, state = self.env.reset(key)
-        return obs, self.resample(jax.random.fold_in(key, NEXT_START_TAG), state)
+    def reset(self, key: Key, params: EnvParams | None = None) -> tuple[Observations, EnvState]:
+        obs, state = self.env.reset(key, params)
+        return obs, self.resample(jax.random.fold_in(key, NEXT_START_TAG), state, params)
 
-    def resample(self, key: Key, state: EnvState) -> EnvState:
+    def resample(self, key: Key, state: EnvState, params: EnvParams | None = None) -> EnvState:
         """``state`` with a new start for the next episode, drawn with ``key``."""
-        return state.replace(next_start=self.env.reset(key))
+        return state.replace(next_start=self.env.reset(key, params))
 
     def step(
-        self, key: Key, state: EnvState, actions: Actions
+        self, key: Key, state: EnvState, actions: Actions, params: EnvParams | None = None
     ) -> tuple[Observations, EnvState, PerAgent, AgentFlags, AgentFlags, dict]:
         k_step, _ = jax.random.split(key)  # the second half was the old per-step reset's key
-        obs, new_state, reward, term, trunc, info = self.env.step(k_step, state, actions)
+        obs, new_state, reward, term, trunc, info = self.env.step(k_step, state, actions, params)
         over = jnp.all(new_state.done)
         obs0, state0 = state.next_start
         out_obs = jnp.where(over, obs0, obs)

@@ -107,6 +107,12 @@ def _draw_all(scenario: Scenario, key, dtype) -> dict:
     return {p: draw(d, jax.random.fold_in(key, zlib.crc32(p.encode()) & 0x7FFFFFFF), dtype) for p, d in dispersed_fields(scenario)}
 
 
+def draw_values(scenario: Scenario, key, dtype=jnp.float32) -> dict:
+    """The value of every dispersible field by path, as :func:`sample` draws
+    them (``formation.env.params`` scales them before building the run)."""
+    return _draw_all(scenario, key, dtype)
+
+
 def slider_params(scenario: Scenario, values: dict, dtype) -> SliderParams:
     """``SliderParams`` with a leading agent axis from the drawn values."""
     timing = Timing(control_dt_s=scenario.control_dt_s)

@@ -1,0 +1,132 @@
+"""Traced environment parameters, gymnax-style: what a sweep may change without
+recompiling, passed to ``reset``/``step`` as a pytree of arrays (``docs/env.md``,
+"Env parameters").
+
+Promises:
+
+* :class:`EnvParams` holds only arrays (every field a leaf), so ``jax.jit`` of
+  ``env.reset(key, params)`` / ``env.step(key, state, actions, params)`` compiles
+  once for every value, and ``jax.vmap`` maps over a batch of them.
+* :func:`default_params` of an env is its static :class:`~formation.env.EnvConfig`
+  and scenario as arrays: passing it (or ``None``) flies exactly as before.
+* :func:`sample_run` is :func:`formation.scenario.sample` with the dispersion
+  and noise scales applied: at scale 1 every draw is bit-identical to
+  ``sample``'s (the scale enters as ``v + (s - 1) (v - nominal)``); a scaled
+  value is clipped into the file's support, so it stays a value the scenario
+  validated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+import jax.numpy as jnp
+
+from formation.env.config import EnvConfig, RewardConfig
+from formation.pytree import pytree_dataclass
+from formation.scenario import Scenario, dispersed_fields
+from formation.scenario.sample import draw_values, initial_states, world_params
+from formation.world import initial_world_state
+
+#: Dispersed fields that are the run's initial conditions (scaled by ``initial_dispersion``).
+INITIAL_FIELD = re.compile(r"^agents\[\d+\]\.(position_m\[\d\]|heading_deg|velocity_m_s\[\d\]|yaw_rate_deg_s|pressure_bar)$")
+#: Dispersed fields of the model (scaled by ``model_dispersion``): the sliders'
+#: mass properties and thrusters, the table's tilt. Not the tilt's azimuth (an
+#: angle all round) nor fault fields (choices of a thruster, onset times).
+MODEL_FIELD = re.compile(
+    r"^(agents\[\d+\]\.(mass_kg|inertia_kg_m2|thrust_scale\[\d+\]|misalignment_deg\[\d+\]|com_offset_mm\[\d\])|table\.tilt_mrad)$"
+)
+#: Sensing noise stds of :class:`formation.world.SensingParams` (scaled by ``sensing_noise``).
+SENSING_STDS = (
+    "neighbour_position_std_m",
+    "neighbour_heading_std_rad",
+    "neighbour_velocity_std_m_s",
+    "position_std_m",
+    "heading_std_rad",
+    "velocity_std_m_s",
+    "yaw_rate_std_rad_s",
+    "pressure_std_bar",
+)
+
+
+@pytree_dataclass
+class RewardWeights:
+    """The reward's weights as scalar arrays (the fields of
+    :class:`~formation.env.RewardConfig`, same meaning and units)."""
+
+    task: jnp.ndarray
+    progress: jnp.ndarray
+    success_bonus: jnp.ndarray
+    failure_penalty: jnp.ndarray
+    agent_failure_penalty: jnp.ndarray
+    air_cost_per_g: jnp.ndarray
+
+
+@pytree_dataclass
+class EnvParams:
+    """What a sweep may vary without recompiling (every field a scalar array).
+
+    Attributes:
+        reward: the reward's weights.
+        initial_dispersion: scale of every dispersed initial condition about
+            its nominal value (position, heading, velocity, yaw rate, tank
+            pressure): 1 = the file's dispersion, 0 = every run starts nominal.
+        model_dispersion: the same for the model's dispersed parameters
+            (mass, inertia, thrust scale, misalignment, CoM offset, table tilt).
+        sensing_noise: factor on every sensing noise std (1 = the file's).
+        thrust_noise: factor on the thrust-magnitude noise std (1 = the file's).
+    """
+
+    reward: RewardWeights
+    initial_dispersion: jnp.ndarray
+    model_dispersion: jnp.ndarray
+    sensing_noise: jnp.ndarray
+    thrust_noise: jnp.ndarray
+
+
+def reward_weights(reward: RewardConfig, dtype=jnp.float32) -> RewardWeights:
+    """:class:`RewardWeights` of a static :class:`RewardConfig`."""
+    return RewardWeights(**{f.name: jnp.asarray(getattr(reward, f.name), dtype) for f in dataclasses.fields(RewardConfig)})
+
+
+def default_params(config: EnvConfig = EnvConfig(), **changes) -> EnvParams:
+    """The parameters that fly as the static configuration says (scales 1),
+    with ``changes`` (field name -> value; reward weights by name too)."""
+    dtype = jnp.dtype(config.dtype)
+    reward_names = {f.name for f in dataclasses.fields(RewardConfig)}
+    top = {f.name for f in dataclasses.fields(EnvParams)} - {"reward"}
+    bad = set(changes) - reward_names - top
+    if bad:
+        raise ValueError(f"unknown env parameters {sorted(bad)}; known: {sorted(top | reward_names)}")
+    reward = reward_weights(config.reward, dtype)
+    reward = reward.replace(**{k: jnp.asarray(v, dtype) for k, v in changes.items() if k in reward_names})
+    scales = {k: jnp.asarray(changes.get(k, 1.0), dtype) for k in top}
+    return EnvParams(reward=reward, **scales)
+
+
+def _scale(value, dist, s):
+    """``value`` moved about the distribution's nominal by the factor ``s``,
+    within its support (``v + (s - 1)(v - nominal)``: exact at ``s = 1``)."""
+    lo, hi = dist.support
+    out = value + (s - 1.0) * (value - dist.nominal)
+    return jnp.clip(out, lo, hi).astype(value.dtype)
+
+
+def sample_run(scenario: Scenario, key, params: EnvParams, *, dtype=jnp.float32):
+    """``(world_params, world_state)`` of one dispersed run under ``params``
+    (:func:`formation.scenario.sample` with the scales of :class:`EnvParams`)."""
+    values = draw_values(scenario, key, dtype)
+    for path, dist in dispersed_fields(scenario):
+        if not dist.dispersed:
+            continue
+        if INITIAL_FIELD.match(path):
+            values[path] = _scale(values[path], dist, jnp.asarray(params.initial_dispersion, dtype))
+        elif MODEL_FIELD.match(path):
+            values[path] = _scale(values[path], dist, jnp.asarray(params.model_dispersion, dtype))
+    wp = world_params(scenario, values, dtype)
+    sensing = wp.sensing.replace(**{k: getattr(wp.sensing, k) * jnp.asarray(params.sensing_noise, dtype) for k in SENSING_STDS})
+    disturbance = wp.disturbance.replace(thrust_noise_std=wp.disturbance.thrust_noise_std * jnp.asarray(params.thrust_noise, dtype))
+    wp = wp.replace(sensing=sensing, disturbance=disturbance)
+    states, pressures = initial_states(scenario, values, dtype)
+    return wp, initial_world_state(wp, states, pressures)
