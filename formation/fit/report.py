@@ -8,10 +8,10 @@ Promises:
 * :func:`write_scenario` writes the fitted slider into a scenario file that
   ``formation run`` and ``formation sweep`` take: a copy of a template
   scenario whose agents get the fitted ``mass_kg``, ``inertia_kg_m2``,
-  ``thrust_scale``, ``misalignment_deg`` and ``com_offset_mm`` (the scenario
-  fields of ``docs/scenarios.md``). A fitted parameter the scenario format has
-  no field for (``bearing_flow``, ``exhaust_velocity``) is written as a
-  comment and reported.
+  ``thrust_scale``, ``misalignment_deg``, ``com_offset_mm``,
+  ``bearing_flow_kg_s`` and ``exhaust_velocity_m_s`` (the scenario fields of
+  ``docs/scenarios.md``). A fitted parameter the scenario format has no field
+  for would be written as a comment and reported (none is, today).
 """
 
 from __future__ import annotations
@@ -36,6 +36,8 @@ SCENARIO_FIELDS = {
     "thrust_scale": ("thrust_scale", 1.0),
     "misalignment": ("misalignment_deg", 180.0 / math.pi),
     "com_offset": ("com_offset_mm", 1000.0),
+    "bearing_flow": ("bearing_flow_kg_s", 1.0),
+    "exhaust_velocity": ("exhaust_velocity_m_s", 1.0),
 }
 
 

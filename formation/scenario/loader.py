@@ -24,7 +24,7 @@ from formation.params import Timing
 from formation.scenario.controllers import check_outputs
 from formation.scenario.phases import parse_phases
 from formation.scenario.schema import Scenario
-from formation.scenario.sections import TANK_RATING_BAR, parse_agents, parse_disturbance, parse_sensing, parse_table
+from formation.scenario.sections import TANK_RATING_BAR, parse_agents, parse_air, parse_disturbance, parse_sensing, parse_table
 
 #: Where the bundled scenarios live: ``formation/scenarios/`` inside an
 #: installed wheel (copied there from ``scenarios/`` by ``setup.py``), else the
@@ -35,7 +35,7 @@ FORMAT_VERSION = 1
 
 _NAME = re.compile(r"^[a-z][a-z0-9_]*_v[0-9]+$")
 
-TOP_FIELDS = ("format", "name", "description", "duration_s", "control_dt_s", "table", "sensing", "disturbance", "agents", "phases")
+TOP_FIELDS = ("format", "name", "description", "duration_s", "control_dt_s", "table", "sensing", "disturbance", "air", "agents", "phases")
 
 __all__ = ["SCENARIO_DIR", "TANK_RATING_BAR", "bundled_names", "from_dict", "load", "loads", "resolve"]
 
@@ -165,6 +165,7 @@ def from_dict(raw: dict, *, source: str = "<dict>", default_name: str | None = N
     agents = parse_agents(w.key("agents"), raw["agents"], table)
     sensing = parse_sensing(w.key("sensing"), raw.get("sensing", {}), len(agents))
     disturbance = parse_disturbance(w.key("disturbance"), raw.get("disturbance", {}))
+    air = parse_air(w.key("air"), raw.get("air", {}))
     phases = parse_phases(w.key("phases"), raw["phases"], agents, table, duration)
     check_outputs(w, agents, phases)
     return Scenario(
@@ -178,4 +179,5 @@ def from_dict(raw: dict, *, source: str = "<dict>", default_name: str | None = N
         disturbance=disturbance,
         agents=agents,
         phases=phases,
+        air=air,
     )

@@ -90,6 +90,7 @@ def dispersed_fields(scenario: Scenario) -> tuple[tuple[str, Dist], ...]:
         out.append((f"{p}.heading_deg", a.heading_deg))
         out += [(f"{p}.velocity_m_s[{k}]", a.velocity_m_s[k]) for k in range(2)]
         out += [(f"{p}.yaw_rate_deg_s", a.yaw_rate_deg_s), (f"{p}.pressure_bar", a.pressure_bar)]
+        out += [(f"{p}.bearing_flow_kg_s", a.bearing_flow_kg_s), (f"{p}.exhaust_velocity_m_s", a.exhaust_velocity_m_s)]
         out += [(f"{p}.mass_kg", a.mass_kg), (f"{p}.inertia_kg_m2", a.inertia_kg_m2)]
         out += [(f"{p}.thrust_scale[{k}]", d) for k, d in enumerate(a.thrust_scale)]
         out += [(f"{p}.misalignment_deg[{k}]", d) for k, d in enumerate(a.misalignment_deg)]
@@ -132,7 +133,10 @@ def slider_params(scenario: Scenario, values: dict, dtype) -> SliderParams:
         platform = PlatformParams(
             mass_kg=values[f"{p}.mass_kg"], inertia_kg_m2=values[f"{p}.inertia_kg_m2"], radius_m=jnp.asarray(PAPER_DIAMETER_M / 2, dtype)
         )
-        per.append(SliderParams(platform=platform, thrusters=th, air=default_air(dtype), timing=timing))
+        air = default_air(dtype, thermal=scenario.air.thermal).replace(
+            bearing_flow_kg_s=values[f"{p}.bearing_flow_kg_s"], exhaust_velocity_m_s=values[f"{p}.exhaust_velocity_m_s"]
+        )
+        per.append(SliderParams(platform=platform, thrusters=th, air=air, timing=timing))
     return jax.tree.map(lambda *xs: jnp.stack(xs), *per)
 
 

@@ -12,7 +12,7 @@ import dataclasses
 import math
 from typing import Any
 
-from formation.params import PAPER_N_THRUSTERS
+from formation.params import CALIBRATED_BEARING_FLOW_KG_S, DEFAULT_EXHAUST_VELOCITY_M_S, PAPER_N_THRUSTERS
 from formation.scenario.dist import Dist, Fixed
 from formation.world.params import DEFAULT_SENSING as _S
 
@@ -89,6 +89,18 @@ class DisturbanceSpec:
 
 
 @dataclasses.dataclass(frozen=True)
+class AirSpec:
+    """The air model's options for every slider (``[air]``).
+
+    Attributes:
+        thermal: the thermal tank and regulator model
+            (:attr:`formation.params.AirParams.thermal`; default: isothermal).
+    """
+
+    thermal: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
 class ControllerSpec:
     """A controller: a policy name from :data:`policies.POLICIES` and its gains.
 
@@ -135,7 +147,11 @@ class AgentSpec:
         heading_deg: initial heading, deg (dispersible).
         velocity_m_s: ``(v_x, v_y)`` initial velocity in the *inertial* frame, m/s.
         yaw_rate_deg_s: initial yaw rate, deg/s.
-        pressure_bar: initial tank pressure (the air budget), bar absolute.
+        pressure_bar: initial tank pressure (the air budget), bar absolute
+            (from ambient to the rating).
+        bearing_flow_kg_s, exhaust_velocity_m_s: the air model's bearing
+            flow and nozzle exhaust velocity (dispersible; ``formation fit``
+            writes them; defaults :mod:`formation.params`).
         mass_kg, inertia_kg_m2: rigid body (dispersible).
         thrust_scale: ``(8,)`` actual/nominal thrust per thruster.
         misalignment_deg: ``(8,)`` nozzle misalignment per thruster, deg.
@@ -153,6 +169,8 @@ class AgentSpec:
     velocity_m_s: tuple[Dist, Dist] = (Fixed(0.0), Fixed(0.0))
     yaw_rate_deg_s: Dist = Fixed(0.0)
     pressure_bar: Dist = Fixed(200.0)
+    bearing_flow_kg_s: Dist = Fixed(CALIBRATED_BEARING_FLOW_KG_S)
+    exhaust_velocity_m_s: Dist = Fixed(DEFAULT_EXHAUST_VELOCITY_M_S)
     mass_kg: Dist = Fixed(4.436)
     inertia_kg_m2: Dist = Fixed(1.092)
     thrust_scale: tuple[Dist, ...] = (Fixed(1.0),) * N_THRUSTERS
@@ -203,6 +221,7 @@ class Scenario:
         table, sensing, disturbance: the world.
         agents: the sliders.
         phases: the timeline.
+        air: the air model's options (``[air]``).
     """
 
     name: str
@@ -215,6 +234,7 @@ class Scenario:
     disturbance: DisturbanceSpec
     agents: tuple[AgentSpec, ...]
     phases: tuple[PhaseSpec, ...]
+    air: AirSpec = AirSpec()
 
     @property
     def n_agents(self) -> int:

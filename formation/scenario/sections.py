@@ -14,15 +14,28 @@ import math
 import re
 from typing import Any
 
-from formation.errors import Where, array, check_table, integer, number, string
-from formation.params import PAPER_DIAMETER_M, PAPER_INERTIA_KG_M2, PAPER_MASS_KG, Timing
+from formation.errors import Where, array, boolean, check_table, integer, number, string
+from formation.params import (
+    AMBIENT_PRESSURE_BAR,
+    CALIBRATED_BEARING_FLOW_KG_S,
+    DEFAULT_EXHAUST_VELOCITY_M_S,
+    PAPER_DIAMETER_M,
+    PAPER_INERTIA_KG_M2,
+    PAPER_MASS_KG,
+    Timing,
+)
 from formation.scenario.controllers import parse_controller
-from formation.scenario.dist import Dist, parse_dist
+from formation.scenario.dist import Dist, Fixed, parse_dist
 from formation.scenario.faults import parse_faults
-from formation.scenario.schema import N_THRUSTERS, AgentSpec, DisturbanceSpec, SensingSpec, TableSpec
+from formation.scenario.schema import N_THRUSTERS, AgentSpec, AirSpec, DisturbanceSpec, SensingSpec, TableSpec
 
 #: The tank's rated pressure (paper, Sec. "Air Management System"), bar.
 TANK_RATING_BAR = 300.0
+#: Bounds on the air parameters of an agent (docs/scenarios.md): the bearing
+#: flow up to 10 g/s (60 times the calibrated one), the exhaust velocity up to
+#: 800 m/s (above the 767 m/s of an ideal expansion of 293 K air into vacuum).
+MAX_BEARING_FLOW_KG_S = 1e-2
+MAX_EXHAUST_VELOCITY_M_S = 800.0
 #: Disc radius used for the on-table checks (the paper's 350 mm slider), m.
 RADIUS_M = PAPER_DIAMETER_M / 2
 
@@ -46,8 +59,11 @@ AGENT_FIELDS = (
     "stuck_closed",
     "stuck_open",
     "faults",
+    "bearing_flow_kg_s",
+    "exhaust_velocity_m_s",
     "controller",
 )
+AIR_FIELDS = ("thermal",)
 
 def _pair_numbers(where: Where, raw, **bounds) -> tuple[float, float]:
     array(where, raw, length=2)
@@ -160,7 +176,11 @@ def parse_agents(w: Where, raw: Any, table: TableSpec) -> tuple[AgentSpec, ...]:
                 heading_deg=parse_dist(wa.key("heading_deg"), a.get("heading_deg", 0.0), lo=-720.0, hi=720.0),
                 velocity_m_s=vel,  # type: ignore[arg-type]
                 yaw_rate_deg_s=parse_dist(wa.key("yaw_rate_deg_s"), a.get("yaw_rate_deg_s", 0.0), lo=-360.0, hi=360.0),
-                pressure_bar=parse_dist(wa.key("pressure_bar"), a.get("pressure_bar", 200.0), lo=0.0, hi=TANK_RATING_BAR),
+                pressure_bar=_pressure(wa.key("pressure_bar"), a.get("pressure_bar", 200.0)),
+                bearing_flow_kg_s=parse_dist(wa.key("bearing_flow_kg_s"), a.get("bearing_flow_kg_s", CALIBRATED_BEARING_FLOW_KG_S),
+                                             lo=0.0, hi=MAX_BEARING_FLOW_KG_S, lo_open=True),
+                exhaust_velocity_m_s=parse_dist(wa.key("exhaust_velocity_m_s"), a.get("exhaust_velocity_m_s", DEFAULT_EXHAUST_VELOCITY_M_S),
+                                                lo=0.0, hi=MAX_EXHAUST_VELOCITY_M_S, lo_open=True),
                 mass_kg=parse_dist(wa.key("mass_kg"), a.get("mass_kg", PAPER_MASS_KG), lo=0.0, lo_open=True),
                 inertia_kg_m2=parse_dist(wa.key("inertia_kg_m2"), a.get("inertia_kg_m2", PAPER_INERTIA_KG_M2), lo=0.0, lo_open=True),
                 thrust_scale=_per_thruster(wa.key("thrust_scale"), a.get("thrust_scale", 1.0), lo=0.0, hi=2.0),
@@ -174,6 +194,23 @@ def parse_agents(w: Where, raw: Any, table: TableSpec) -> tuple[AgentSpec, ...]:
         )
     _check_overlap(w, raw, agents)
     return tuple(agents)
+
+
+def _pressure(w: Where, raw) -> Dist:
+    """The initial tank pressure: absolute, between ambient and the rating."""
+    d = parse_dist(w, raw, lo=0.0, hi=TANK_RATING_BAR)
+    low = d.support[0]
+    if low < AMBIENT_PRESSURE_BAR:
+        what = "" if isinstance(d, Fixed) else f"support [{low:g}, {d.support[1]:g}] "
+        w.fail(raw, f"{what}must be >= {AMBIENT_PRESSURE_BAR:g} (bar absolute: a tank cannot start below the "
+                    f"ambient {AMBIENT_PRESSURE_BAR:g} bar; an empty tank is {AMBIENT_PRESSURE_BAR:g})")
+    return d
+
+
+def parse_air(w: Where, raw: Any) -> AirSpec:
+    """``[air]``: the air model's options shared by every slider."""
+    check_table(w, raw, AIR_FIELDS)
+    return AirSpec(thermal=boolean(w.key("thermal"), raw.get("thermal", AirSpec().thermal)))
 
 
 def _check_overlap(w: Where, raw, agents) -> None:

@@ -18,6 +18,8 @@ BUNDLED = (
     "docking_low_air_v1",
     "formation_v1",
     "chained_v1",
+    "leader_path_v1",
+    "fault_hold_dock_v1",
 )
 
 BASE = """
@@ -87,6 +89,27 @@ INVALID = {
         "agents[1].pressure_bar = -3.0",
         "must be >= 0",
     ),
+    "pressure below ambient": (
+        _sub("pressure_bar = 200.0", "pressure_bar = 0.5"),
+        "agents[0].pressure_bar = 0.5",
+        "must be >= 1.01325 (bar absolute: a tank cannot start below the ambient",
+    ),
+    "distribution below ambient": (
+        _sub("pressure_bar = 200.0", 'pressure_bar = "uniform(0.5, 3)"'),
+        'agents[0].pressure_bar = "uniform(0.5, 3)"',
+        "support [0.5, 3] must be >= 1.01325",
+    ),
+    "bearing flow not positive": (
+        _sub("pressure_bar = 200.0", "pressure_bar = 200.0\nbearing_flow_kg_s = 0.0"),
+        "agents[0].bearing_flow_kg_s = 0.0",
+        "must be > 0",
+    ),
+    "exhaust velocity too high": (
+        _sub("pressure_bar = 200.0", "pressure_bar = 200.0\nexhaust_velocity_m_s = 900.0"),
+        "agents[0].exhaust_velocity_m_s = 900.0",
+        "must be <= 800",
+    ),
+    "thermal not a bool": (BASE + "\n[air]\nthermal = 1\n", "air.thermal = 1", "must be true or false"),
     "pressure over the rating": (_sub("pressure_bar = 200.0", "pressure_bar = 301.0"), "agents[0].pressure_bar = 301.0", "must be <= 300"),
     "distribution over the rating": (
         _sub("pressure_bar = 200.0", 'pressure_bar = "normal(290, 10)"'),

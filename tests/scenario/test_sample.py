@@ -110,3 +110,21 @@ def test_world_configuration_from_file():
     assert wp.n_agents == 4 and wp.n_slots == 3 and wp.edge_mode == "bumper"
     assert float(wp.sensing.fov_rad) == pytest.approx(2 * np.pi)
     assert float(wp.sensing.range_m) == pytest.approx(6.0)
+
+
+AIR_TEXT = TEXT.replace('controller = "pose_pd"\n[[agents]]', 'controller = "pose_pd"\nbearing_flow_kg_s = "uniform(1.5e-4, 1.7e-4)"\nexhaust_velocity_m_s = 400.0\n[[agents]]', 1)
+
+
+def test_air_fields_reach_the_air_model():
+    from formation.params import CALIBRATED_BEARING_FLOW_KG_S, DEFAULT_EXHAUST_VELOCITY_M_S
+
+    sc = loads(AIR_TEXT + "\n[air]\nthermal = true\n", source="air.toml")
+    wp, _, run = sample(sc, jax.random.PRNGKey(4), dtype=jnp.float64)
+    air = wp.slider.air
+    assert air.thermal  # static: one switch for every slider
+    flow = float(run.dispersion["agents[0].bearing_flow_kg_s"])
+    assert 1.5e-4 <= flow <= 1.7e-4
+    np.testing.assert_allclose(np.asarray(air.bearing_flow_kg_s), [flow, CALIBRATED_BEARING_FLOW_KG_S], rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(air.exhaust_velocity_m_s), [400.0, DEFAULT_EXHAUST_VELOCITY_M_S], rtol=1e-12)
+    # Left out, the defaults: the same air as before the fields existed.
+    assert not sample(loads(TEXT), jax.random.PRNGKey(4))[0].slider.air.thermal
