@@ -6,6 +6,8 @@
   leading agent axis. :class:`AutoReset` restarts finished episodes.
 * :func:`parallel_env` -- the PettingZoo ``ParallelEnv`` adapter over one
   environment (NumPy dicts at the boundary).
+* :class:`JaxMARLEnv` (needs ``jaxmarl``), :func:`torchrl_env` (needs
+  ``torchrl``) -- the trainers' wrappers (``docs/env.md``, "Wrappers").
 * :func:`env_names`, :func:`make_env`, :func:`register_pettingzoo` --
   versioned names (``docking_v1``, ...) and PettingZoo's registry.
 
@@ -28,6 +30,8 @@ _EXPORTS = {
     "default_params": "formation.env.params",
     "FormationParallelEnv": "formation.env.parallel",
     "parallel_env": "formation.env.parallel",
+    "JaxMARLEnv": "formation.env.jaxmarl_env",
+    "torchrl_env": "formation.env.torchrl_env",
     "env_names": "formation.env.registry",
     "make_env": "formation.env.registry",
     "register_pettingzoo": "formation.env.registry",
