@@ -29,8 +29,9 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from formation.world.contact import REACH_MARGIN, any_overlap, disc_contacts_xy
+from formation.world.contact import REACH_MARGIN, any_overlap, disc_contacts_xy, pair_dist2
 
 #: Direction of the sweep axis from X, rad: oblique to the table's edges, so
 #: that the rows and columns of a formation do not share one coordinate along
@@ -212,6 +213,20 @@ def _all_pairs(xy, consts):
     radius, w, restitution, active, _ = consts
     *xy, h = disc_contacts_xy(*xy, radius, w, restitution, active)
     return tuple(xy), h
+
+
+def within_reach_dist2(px, py, radius_m, active, *, window: int = SWEEP_WINDOW):
+    """:func:`any_within_reach` and, for tables below ``SWEEP_MIN_AGENTS``, the
+    ``(A, A)`` squared centre distances it was decided on (None above: the
+    sweep computes no all-pairs distances)."""
+    a = px.shape[0]
+    if a >= SWEEP_MIN_AGENTS:
+        return any_within_reach(px, py, radius_m, active, window=window), None
+    dist2 = pair_dist2(px, py)
+    reach = (radius_m[:, None] + radius_m[None, :]) * (1.0 + REACH_MARGIN)
+    upper = np.triu(np.ones((a, a), bool), 1)  # each pair once
+    near = jnp.any((dist2 < reach * reach) & upper & active[:, None] & active[None, :])
+    return near, dist2
 
 
 def any_within_reach(px, py, radius_m, active, *, window: int = SWEEP_WINDOW):

@@ -191,3 +191,72 @@ def any_overlap(px, py, radius_m, active):
     upper = np.triu(np.ones((a, a), bool), 1)  # each pair once
     near = (dx * dx + dy * dy < reach * reach) & upper & active[:, None] & active[None, :]
     return jnp.any(near)
+
+
+# ---------------------------------------------------------------- contact events
+
+#: A touch ends once the pair's gap (centre distance minus radii, measured
+#: before the solver each substep) exceeds this, m; it begins only with an
+#: overlap. The hysteresis keeps a pair resting in contact (gap 0 to rounding
+#: after the solver) from flickering into a stream of events. DESIGN
+#: assumption (docs/world.md): 1 mm, what a 0.05 m/s docking approach
+#: closes in two 10 ms substeps, and a fifth of the own-position sensing
+#: noise (5 mm), so no controller resolves it.
+CONTACT_RELEASE_M = 1e-3
+
+
+def pair_dist2(px, py):
+    """``(A, A)`` squared centre distances of ``(A,)`` centres, m^2."""
+    dx = px[None, :] - px[:, None]
+    dy = py[None, :] - py[:, None]
+    return dx * dx + dy * dy
+
+
+def separation_m(px, py, radius_m):
+    """``(A, A)`` centre distance minus radii, m (``inf`` on the diagonal)."""
+    a = px.shape[0]
+    gap = jnp.sqrt(pair_dist2(px, py)) - radius_m[:, None] - radius_m[None, :]
+    return jnp.where(np.eye(a, dtype=bool), jnp.inf, gap)
+
+
+def touches(px, py, vx, vy, radius_m, pair_ok, touching, release_m=CONTACT_RELEASE_M):
+    """Which pairs touch now, which touches began, and how fast they came in.
+
+    Evaluated on the positions and velocities *before* the solver's impulses
+    (after the flight substep): a touch begins when a pair that was not
+    touching overlaps; it goes on while the gap stays within ``release_m``.
+
+    Args:
+        px, py, vx, vy: ``(A,)`` inertial centres (m) and velocities (m/s).
+        radius_m: ``(A,)`` radii, m.
+        pair_ok: ``(A, A)`` bool, pairs that may touch (both active, not the
+            same disc).
+        touching: ``(A, A)`` bool, touching at the end of the last substep.
+        release_m: the hysteresis, m.
+
+    Returns:
+        ``(touching, began, approach_m_s)``: ``(A, A)`` bool, ``(A, A)`` bool,
+        and the ``(A, A)`` normal approach speed (``>= 0``), m/s.
+    """
+    dx = px[None, :] - px[:, None]
+    dy = py[None, :] - py[:, None]
+    dist2 = dx * dx + dy * dy
+    safe = dist2 > 1e-18
+    inv = jax.lax.rsqrt(jnp.where(safe, dist2, 1.0))
+    gap = dist2 * inv - radius_m[:, None] - radius_m[None, :]
+    now = pair_ok & ((gap < 0) | (touching & (gap <= release_m)))
+    vn = ((vx[None, :] - vx[:, None]) * dx + (vy[None, :] - vy[:, None]) * dy) * jnp.where(safe, inv, 0.0)
+    return now, now & ~touching, jnp.maximum(-vn, 0.0)
+
+
+def edge_touches(px, py, radius_m, size_m, active, touching, release_m=CONTACT_RELEASE_M):
+    """Bumper touches, before the edge clamp: ``(touching, began)``, each ``(A,)``
+    bool. A touch begins when a disc reaches past an edge (rim beyond it) and
+    goes on while its rim stays within ``release_m`` of one."""
+
+    def gap(p, hi):  # distance of the rim inside the nearest edge along an axis
+        return jnp.minimum(p - radius_m, hi - radius_m - p)
+
+    g = jnp.minimum(gap(px, size_m[0]), gap(py, size_m[1]))
+    now = active & ((g < 0) | (touching & (g <= release_m)))
+    return now, now & ~touching

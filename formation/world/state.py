@@ -2,7 +2,7 @@
 
 Promises: :class:`WorldState` holds everything that changes (the sliders with a
 leading agent axis, the clock, the lost flags, the command-delay buffer and
-cumulative per-agent counters for metrics); :class:`StepEvents` is what one
+cumulative per-agent and per-pair contact records for metrics); :class:`StepEvents` is what one
 :func:`formation.world.step` saw, per agent. Both are written for one
 environment and batch by ``vmap``.
 """
@@ -14,6 +14,7 @@ import jax.numpy as jnp
 
 from formation.pytree import pytree_dataclass
 from formation.slider import SliderState, initial_slider
+from formation.world.contact import separation_m
 from formation.world.params import WorldParams, check_agent_axis
 
 
@@ -31,10 +32,26 @@ class WorldState:
             ``D`` substeps not yet applied (``D = command_delay_substeps``; empty
             when 0); the float open fractions under ``"average"`` actuation.
         collision_count: ``(A,)`` int32, slider-slider contact impulses so far
-            (one per pair and substep in which an approaching contact was resolved).
+            (one per pair and substep in which an approaching contact was resolved;
+            a sustained push adds one per substep).
         edge_hit_count: ``(A,)`` int32, bumper impulses so far (substeps in which
             the slider hit an edge moving outward).
         air_used_kg: ``(A,)`` air drawn from the tank so far, kg.
+        touching: ``(A, A)`` bool, symmetric: the pair was touching at the end of
+            the last substep (overlapping before the solver, or still within
+            :data:`~formation.world.contact.CONTACT_RELEASE_M` of touching).
+        pair_contact_events: ``(A, A)`` int32, symmetric: *contact events* so far,
+            touches that began (``touching`` turning True), per pair.
+        contact_event_count: ``(A,)`` int32, contact events so far, per agent (the
+            row sums of ``pair_contact_events``).
+        peak_impact_m_s: ``(A, A)`` symmetric, the largest normal approach speed at
+            the start of a touch so far, m/s (0: never touched).
+        min_separation_m: ``(A, A)`` symmetric, the smallest centre distance minus
+            radii so far, m (0 once the pair has touched; ``inf`` on the diagonal).
+        edge_touching: ``(A,)`` bool, past or within ``CONTACT_RELEASE_M`` of a
+            bumper at the end of the last substep.
+        edge_event_count: ``(A,)`` int32, edge touches that began so far (a slider
+            lost over a drop edge counts one).
     """
 
     sliders: SliderState
@@ -45,6 +62,13 @@ class WorldState:
     collision_count: jnp.ndarray
     edge_hit_count: jnp.ndarray
     air_used_kg: jnp.ndarray
+    touching: jnp.ndarray
+    pair_contact_events: jnp.ndarray
+    contact_event_count: jnp.ndarray
+    peak_impact_m_s: jnp.ndarray
+    min_separation_m: jnp.ndarray
+    edge_touching: jnp.ndarray
+    edge_event_count: jnp.ndarray
 
 
 @pytree_dataclass
@@ -70,7 +94,13 @@ class StepEvents:
         collided_with: ``(A, A)`` bool, symmetric: ``[i, j]`` is True if ``i``
             and ``j`` exchanged a contact impulse in any substep.
         collision_count: ``(A,)`` int32, contact impulses this step.
+        touching: ``(A, A)`` bool, symmetric, touching at the end of the step.
+        pair_contact_events: ``(A, A)`` int32, symmetric, touches that began this step.
+        contact_event_count: ``(A,)`` int32, touches that began this step, per agent.
+        impact_speed_m_s: ``(A, A)`` symmetric, the largest normal approach speed
+            at the start of a touch this step, m/s (0: no touch began).
         edge_hit: ``(A,)`` bool, bounced off an edge in any substep.
+        edge_event_count: ``(A,)`` int32, edge touches that began this step.
         grounded: ``(A,)`` bool, grounded at the end of the step.
         newly_grounded: ``(A,)`` bool, grounded during this step.
         lost: ``(A,)`` bool, lost at the end of the step.
@@ -86,7 +116,12 @@ class StepEvents:
 
     collided_with: jnp.ndarray
     collision_count: jnp.ndarray
+    touching: jnp.ndarray
+    pair_contact_events: jnp.ndarray
+    contact_event_count: jnp.ndarray
+    impact_speed_m_s: jnp.ndarray
     edge_hit: jnp.ndarray
+    edge_event_count: jnp.ndarray
     grounded: jnp.ndarray
     newly_grounded: jnp.ndarray
     lost: jnp.ndarray
@@ -112,7 +147,8 @@ def initial_world_state(params: WorldParams, states, pressure_bar) -> WorldState
         pressure_bar: ``(A,)`` (or scalar) initial tank pressures, bar absolute.
 
     Returns:
-        ``WorldState`` with nothing lost, empty counters and an all-closed delay buffer.
+        ``WorldState`` with nothing lost, empty counters, an all-closed delay
+        buffer, nothing touching and the initial separations as the minima.
 
     Raises:
         ValueError: if shapes disagree with ``params.n_agents``.
@@ -134,4 +170,11 @@ def initial_world_state(params: WorldParams, states, pressure_bar) -> WorldState
         collision_count=jnp.zeros((a,), jnp.int32),
         edge_hit_count=jnp.zeros((a,), jnp.int32),
         air_used_kg=jnp.zeros((a,), dtype),
+        touching=jnp.zeros((a, a), bool),
+        pair_contact_events=jnp.zeros((a, a), jnp.int32),
+        contact_event_count=jnp.zeros((a,), jnp.int32),
+        peak_impact_m_s=jnp.zeros((a, a), dtype),
+        min_separation_m=separation_m(states[:, 0], states[:, 1], params.slider.platform.radius_m),
+        edge_touching=jnp.zeros((a,), bool),
+        edge_event_count=jnp.zeros((a,), jnp.int32),
     )

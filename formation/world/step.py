@@ -11,9 +11,16 @@ Promises:
   :func:`formation.slider.flight_substep` (the slider model itself: air
   system, RK4 with its thrust, per-firing noise, hardware errors and the
   table's residual gravity, grounding); then ``contact_passes`` Jacobi passes
-  of disc contacts (skipped when no pair is within reach,
+  of disc contacts (skipped when no pair is within reach or touching,
   :func:`formation.world.contact.any_overlap`); then the edges, last, so no
   slider ends a substep outside the table.
+* Contact that counts: before the impulses each substep the pairs' touching
+  state is updated (:func:`formation.world.contact.touches`); a touch that
+  begins is a *contact event* (counted per pair and agent, with its normal
+  approach speed), a sustained push is one event. The closest approach of
+  every pair is carried over the run (every substep below
+  ``broadphase.SWEEP_MIN_AGENTS`` agents, from the gate's distances; sampled
+  each control step above). Edge touches likewise.
 * :func:`step_wrench` (body wrench ``(A, 3)`` through ``formation.allocation``)
   and :func:`step_motion` (the paper's directed motions, RC mode) wrap it.
 * Everything is for one environment; ``jax.vmap`` over environments. The key
@@ -26,6 +33,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import PRNGKeyArray
 
 from formation import pwm
@@ -35,7 +43,7 @@ from formation.pytree import pytree_dataclass
 from formation.shapes import AgentInts, Magnitudes, Wrench
 from formation.thrusters import directed_motion_command
 from formation.world import broadphase
-from formation.world.contact import bumper_edges_xy, drop_edges_xy
+from formation.world.contact import bumper_edges_xy, drop_edges_xy, edge_touches, separation_m, touches
 from formation.world.params import WorldParams, check_agent_axis, tilt_accel_m_s2
 from formation.world.state import StepEvents, SubstepTrace, WorldState
 
@@ -49,8 +57,15 @@ class WorldCarry:
         lost: ``(A,)`` bool.
         contact: ``(A, A)`` bool, pairs that exchanged an impulse so far this step.
         n_contact: ``(A,)`` int32 contact impulses so far this step.
+        touching: ``(A, A)`` bool, touching at the end of the substep.
+        pair_events: ``(A, A)`` int32, touches begun so far this step.
+        impact: ``(A, A)`` largest approach speed of a touch begun this step, m/s.
+        min_dist2: ``(A, A)`` smallest squared centre distance this step, m^2
+            (tables below ``SWEEP_MIN_AGENTS``; ``inf`` above, see :func:`step`).
         edge: ``(A,)`` bool, bounced off an edge so far this step.
         n_edge: ``(A,)`` int32 edge impulses so far this step.
+        edge_touching: ``(A,)`` bool, touching an edge at the end of the substep.
+        n_edge_events: ``(A,)`` int32 edge touches begun so far this step.
         used_kg: ``(A,)`` air drawn so far this step, kg.
     """
 
@@ -58,47 +73,75 @@ class WorldCarry:
     lost: jnp.ndarray
     contact: jnp.ndarray
     n_contact: jnp.ndarray
+    touching: jnp.ndarray
+    pair_events: jnp.ndarray
+    impact: jnp.ndarray
+    min_dist2: jnp.ndarray
     edge: jnp.ndarray
     n_edge: jnp.ndarray
+    edge_touching: jnp.ndarray
+    n_edge_events: jnp.ndarray
     used_kg: jnp.ndarray
 
 
 def _contact_branch(n_passes, state, consts):
-    """The impulse work of a substep, and its counters: ``state`` is
-    ``(x, y, vx, vy, contact (A, A), n_contact (A,))``."""
-    *xy, contact, n_contact = state
-    xy, hit = broadphase.contacts(n_passes, tuple(xy), consts)
-    return (*xy, contact | hit, n_contact + jnp.sum(hit, axis=1, dtype=jnp.int32)), jnp.zeros((), bool)
+    """The contact work of a substep: touches (events and approach speeds, on
+    the state before the impulses), then the impulses. ``state`` is ``(x, y,
+    vx, vy, contact, n_contact, touching, pair_events, impact)``; it runs only
+    when some pair is within reach or touching, so a skipped substep leaves
+    ``touching`` all False, as it was."""
+    x, y, vx, vy, contact, n_contact, touching, pair_events, impact = state
+    radius, w, restitution, active = consts
+    a = x.shape[0]
+    pair_ok = active[:, None] & active[None, :] & ~np.eye(a, dtype=bool)
+    touching, began, approach = touches(x, y, vx, vy, radius, pair_ok, touching)
+    pair_events = pair_events + began.astype(jnp.int32)
+    impact = jnp.where(began, jnp.maximum(impact, approach), impact)
+    xy, hit = broadphase.contacts(n_passes, (x, y, vx, vy), consts)
+    contact, n_contact = contact | hit, n_contact + jnp.sum(hit, axis=1, dtype=jnp.int32)
+    return (*xy, contact, n_contact, touching, pair_events, impact), jnp.zeros((), bool)
 
 
-def _interactions(params: WorldParams, kin, grounded, lost, contact, n_contact):
-    """Contacts, then edges, on the inertial positions and velocities of ``kin``.
+def _interactions(params: WorldParams, kin, grounded, carry: WorldCarry):
+    """Contacts (and their events), then edges, on the inertial positions and
+    velocities of ``kin``.
 
-    Returns ``(kin, lost, contact, n_contact, hit_edge (A,))`` with the
-    contact counters of the step updated.
+    Returns ``(kin, lost, carry)``: the carry's contact and edge records
+    updated (not its flight, lost or air).
     """
     a = params.n_agents
     radius = params.slider.platform.radius_m
+    lost = carry.lost
     active = ~lost
     x, y, vx, vy = kin.x, kin.y, kin.vx, kin.vy
+    contact, n_contact, touching, pair_events, impact = carry.contact, carry.n_contact, carry.touching, carry.pair_events, carry.impact
+    min_dist2 = carry.min_dist2
     if a > 1:
         w = jnp.where(grounded, 0.0, 1.0 / params.slider.platform.mass_kg)
         consts = (radius, w, params.contact_restitution, active)
-        # The impulse work (and the (A, A) bookkeeping) only when some pair
-        # is within reach: exactly a no-op otherwise; under vmap it runs for
-        # the batch if any environment needs it.
-        near = broadphase.any_within_reach(x, y, radius, active)
+        # The contact work (and the (A, A) bookkeeping) only when some pair
+        # is within reach or still touching: exactly a no-op otherwise; under
+        # vmap it runs for the batch if any environment needs it.
+        near, dist2 = broadphase.within_reach_dist2(x, y, radius, active)
+        if dist2 is not None:
+            # The gate's distances give the closest approach for free.
+            both = active[:, None] & active[None, :]
+            min_dist2 = jnp.where(both, jnp.minimum(min_dist2, dist2), min_dist2)
         branch = functools.partial(_contact_branch, params.contact_passes)
-        (x, y, vx, vy, contact, n_contact), _ = broadphase.when_any(near, branch, (x, y, vx, vy, contact, n_contact), consts)
+        state = (x, y, vx, vy, contact, n_contact, touching, pair_events, impact)
+        state, _ = broadphase.when_any(near | jnp.any(touching), branch, state, consts)
+        x, y, vx, vy, contact, n_contact, touching, pair_events, impact = state
     # Edges last: whatever RK4 and the contact corrections did, every disc
     # ends the substep inside the table (bumper) or is lost (drop).
     size = params.table.size_m
     x_in, y_in = x, y
     if params.edge_mode == "bumper":
+        edge_touching, edge_began = edge_touches(x, y, radius, size, active, carry.edge_touching)
         x, y, vx, vy, hit_edge = bumper_edges_xy(x, y, vx, vy, radius, size, params.table.edge_restitution, active)
         lost_after = lost
     else:
         x, y, vx, vy, hit_edge = drop_edges_xy(x, y, vx, vy, size, active)
+        edge_touching, edge_began = hit_edge, hit_edge  # lost at once: one event
         lost_after = lost | hit_edge
     # A clamped coordinate is exactly the edge: its compensation is cleared.
     kin = kin.replace(
@@ -106,7 +149,19 @@ def _interactions(params: WorldParams, kin, grounded, lost, contact, n_contact):
         x_lo=jnp.where(x == x_in, kin.x_lo, 0.0),
         y_lo=jnp.where(y == y_in, kin.y_lo, 0.0),
     )  # fmt: skip
-    return kin, lost_after, contact, n_contact, hit_edge
+    carry = carry.replace(
+        contact=contact,
+        n_contact=n_contact,
+        touching=touching,
+        pair_events=pair_events,
+        impact=impact,
+        min_dist2=min_dist2,
+        edge=carry.edge | hit_edge,
+        n_edge=carry.n_edge + hit_edge.astype(jnp.int32),
+        edge_touching=edge_touching,
+        n_edge_events=carry.n_edge_events + edge_began.astype(jnp.int32),
+    )
+    return kin, lost_after, carry
 
 
 def step(
@@ -166,18 +221,8 @@ def step(
     def one(carry: WorldCarry, xs):
         alive = ~carry.lost  # at the substep's start
         flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=~carry.lost)
-        kin, lost, contact, n_contact, hit_edge = _interactions(
-            params, flight.kin, flight.grounded, carry.lost, carry.contact, carry.n_contact
-        )
-        carry = WorldCarry(
-            flight=flight.replace(kin=kin),
-            lost=lost,
-            contact=contact,
-            n_contact=n_contact,
-            edge=carry.edge | hit_edge,
-            n_edge=carry.n_edge + hit_edge.astype(jnp.int32),
-            used_kg=carry.used_kg + used,
-        )
+        kin, lost, carry = _interactions(params, flight.kin, flight.grounded, carry)
+        carry = carry.replace(flight=flight.replace(kin=kin), lost=lost, used_kg=carry.used_kg + used)
         ys = {"supply": supply, "alive": alive}
         if params.trace_substeps:
             ys["state"] = slider_model.state_of(kin)[0]
@@ -191,8 +236,14 @@ def step(
         lost=state.lost,
         contact=jnp.zeros((a, a), bool),
         n_contact=jnp.zeros((a,), jnp.int32),
+        touching=state.touching,
+        pair_events=jnp.zeros((a, a), jnp.int32),
+        impact=jnp.zeros((a, a), dtype),
+        min_dist2=jnp.full((a, a), jnp.inf, dtype),
         edge=jnp.zeros((a,), bool),
         n_edge=jnp.zeros((a,), jnp.int32),
+        edge_touching=state.edge_touching,
+        n_edge_events=jnp.zeros((a,), jnp.int32),
         used_kg=jnp.zeros((a,), dtype),
     )
     carry, ys = jax.lax.scan(one, init, drive)
@@ -206,6 +257,17 @@ def step(
         grounded=carry.flight.grounded,
     )
     lost = carry.lost
+    radius = sp.platform.radius_m
+    if a < broadphase.SWEEP_MIN_AGENTS:
+        gap = jnp.sqrt(carry.min_dist2) - radius[:, None] - radius[None, :]
+    else:
+        # Large tables: the sweep has no all-pairs distances; sampled at the
+        # end of the control step (touches still give 0 below).
+        gap = separation_m(new6[:, 0], new6[:, 1], radius)
+        gap = jnp.where(lost[:, None] | lost[None, :], jnp.inf, gap)
+    # A pair that touched this step came to 0 (the solver's overlap is not reported).
+    gap = jnp.where(carry.pair_events > 0, 0.0, jnp.maximum(gap, 0.0))
+    pair_events = state.pair_contact_events + carry.pair_events
     new_state = state.replace(
         sliders=new_sliders,
         time_s=state.time_s + jnp.asarray(timing.control_dt_s, dtype),
@@ -215,6 +277,13 @@ def step(
         collision_count=state.collision_count + carry.n_contact,
         edge_hit_count=state.edge_hit_count + carry.n_edge,
         air_used_kg=state.air_used_kg + carry.used_kg,
+        touching=carry.touching,
+        pair_contact_events=pair_events,
+        contact_event_count=state.contact_event_count + jnp.sum(carry.pair_events, axis=1, dtype=jnp.int32),
+        peak_impact_m_s=jnp.maximum(state.peak_impact_m_s, carry.impact),
+        min_separation_m=jnp.minimum(state.min_separation_m, gap),
+        edge_touching=carry.edge_touching,
+        edge_event_count=state.edge_event_count + carry.n_edge_events,
     )
     alive = ys["alive"]
     valve_open = jnp.where(alive[:, :, None], is_open, jnp.zeros_like(is_open))
@@ -224,7 +293,12 @@ def step(
     events = StepEvents(
         collided_with=carry.contact,
         collision_count=carry.n_contact,
+        touching=carry.touching,
+        pair_contact_events=carry.pair_events,
+        contact_event_count=jnp.sum(carry.pair_events, axis=1, dtype=jnp.int32),
+        impact_speed_m_s=carry.impact,
         edge_hit=carry.edge,
+        edge_event_count=carry.n_edge_events,
         grounded=grounded,
         newly_grounded=grounded & ~sliders.grounded,
         lost=lost,

@@ -22,7 +22,12 @@ def _events(a, collided=None):
     return StepEvents(
         collided_with=jnp.zeros((a, a), bool) if collided is None else jnp.asarray(collided),
         collision_count=jnp.zeros((a,), jnp.int32),
+        touching=jnp.zeros((a, a), bool),
+        pair_contact_events=jnp.zeros((a, a), jnp.int32),
+        contact_event_count=jnp.zeros((a,), jnp.int32),
+        impact_speed_m_s=jnp.zeros((a, a)),
         edge_hit=z,
+        edge_event_count=jnp.zeros((a,), jnp.int32),
         grounded=z,
         newly_grounded=z,
         lost=z,
