@@ -40,6 +40,11 @@ name                        shape        meaning
 ``lost``                    (A,) bool    lost (drop edge) at the end of the run
 ``collision_count``         (A,) int32   slider-slider contact impulses until the end
 ``edge_hit_count``          (A,) int32   bumper impulses until the end
+``contact_event_count``     (A,) int32   contact events (touches begun) until the end
+``pair_contact_events``     (A, A) int32 contact events per pair until the end
+``peak_impact_m_s``         (A, A)       largest approach speed at a touch's start, m/s
+``min_separation_m``        (A, A)       closest approach, centre distance minus radii, m
+``edge_event_count``        (A,) int32   edge touches begun until the end
 ``grounding_count``         () int32     agents grounded at the end
 ``reward_sum``              (A,)         sum of the tasks' rewards until the end
 ``dispersion/<path>``       ()           each dispersed value drawn, by field path
@@ -51,6 +56,8 @@ With ``record=True`` also (per control step, after the step):
 ``traj/command`` (T, A, 3) wrench or (T, A) motion, ``traj/phase`` (T,) int32
 (the phase active during the step; P once the run has ended),
 ``traj/done`` (T,) bool, ``traj/reward`` (T, A), ``traj/collided_with`` (T, A, A),
+``traj/pair_contact_events`` (T, A, A) (touches begun in the step),
+``traj/impact_speed_m_s`` (T, A, A) (their approach speed, 0 if none),
 ``traj/edge_hit`` (T, A), ``traj/grounded`` (T, A), ``traj/lost`` (T, A),
 ``traj/saturated`` (T, A), and ``traj/metric/<phase index>/<metric>`` (T,)
 (NaN while that phase is not active). ``traj/initial_state`` (A, 6) is the
@@ -140,6 +147,8 @@ def rollout(scenario: Scenario, key: Key, *, record: bool = False, dtype=jnp.flo
             "done": verdict.finished,
             "reward": verdict.reward,
             "collided_with": ev.collided_with,
+            "pair_contact_events": ev.pair_contact_events,
+            "impact_speed_m_s": ev.impact_speed_m_s,
             "edge_hit": ev.edge_hit,
             "grounded": ev.grounded,
             "lost": ev.lost,
@@ -181,6 +190,11 @@ def rollout(scenario: Scenario, key: Key, *, record: bool = False, dtype=jnp.flo
         "lost": fw.lost,
         "collision_count": fw.collision_count,
         "edge_hit_count": fw.edge_hit_count,
+        "contact_event_count": fw.contact_event_count,
+        "pair_contact_events": fw.pair_contact_events,
+        "peak_impact_m_s": fw.peak_impact_m_s,
+        "min_separation_m": fw.min_separation_m,
+        "edge_event_count": fw.edge_event_count,
         "grounding_count": jnp.sum(fw.sliders.grounded).astype(jnp.int32),
         "reward_sum": c["reward_sum"],
     }

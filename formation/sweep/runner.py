@@ -175,6 +175,14 @@ def to_columns(scenario, seed: int, ids: np.ndarray, out: dict[str, np.ndarray])
     cols["collisions"] = cc.sum(axis=1) // 2  # each pair impulse counts on both agents
     cols["groundings"] = np.asarray(out["grounding_count"], np.int64)
     cols["edge_hits"] = np.asarray(out["edge_hit_count"], np.int64).sum(axis=1)
+    # Contact that counts: touches that began (each pair once), the hardest
+    # one's approach speed and the closest approach of any pair.
+    pair_events = np.asarray(out["pair_contact_events"], np.int64)
+    cols["contact_events"] = np.triu(pair_events, 1).sum(axis=(1, 2))
+    cols["peak_impact_m_s"] = np.asarray(out["peak_impact_m_s"], np.float64).max(axis=(1, 2))
+    sep = np.asarray(out["min_separation_m"], np.float64).min(axis=(1, 2))
+    cols["min_separation_m"] = np.where(np.isfinite(sep), sep, np.nan)  # one agent: no pair
+    cols["edge_events"] = np.asarray(out["edge_event_count"], np.int64).sum(axis=1)
     per_agent = (
         ("air_used_kg", "air_used_kg", np.float64),
         ("initial_pressure_bar", "initial_pressure_bar", np.float64),
@@ -183,6 +191,8 @@ def to_columns(scenario, seed: int, ids: np.ndarray, out: dict[str, np.ndarray])
         ("lost", "lost", bool),
         ("collisions", "collision_count", np.int64),
         ("edge_hits", "edge_hit_count", np.int64),
+        ("contact_events", "contact_event_count", np.int64),
+        ("edge_events", "edge_event_count", np.int64),
     )
     for col, key, dtype in per_agent:
         v = np.asarray(out[key])

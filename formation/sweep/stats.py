@@ -8,6 +8,7 @@ Promises:
 * :func:`summarize` reads only the result columns documented in
   ``docs/sweeps.md`` (``success``, ``phase.<name>.success``,
   ``time_to_success_s``, ``air_used_kg.<agent>``, ``collisions``,
+  ``contact_events``, ``peak_impact_m_s``, ``min_separation_m``,
   ``groundings``, ``failure_reason``), so the table printed by
   ``formation sweep`` and ``formation report`` is the same function of the same
   rows, and a success rate in it *is* the mean of its column.
@@ -89,6 +90,8 @@ class Summary:
     runs_with_grounding: int
     failure_reasons: tuple[tuple[str, int], ...]
     title: str = ""
+    contact_events: int = 0
+    runs_with_contact: int = 0
 
 
 def _rate(name: str, values: np.ndarray) -> RateRow:
@@ -130,7 +133,11 @@ def summarize(columns: dict[str, np.ndarray], title: str = "") -> Summary:
         if k.startswith("air_used_kg."):
             # One unit rule: the column's unit (its name's suffix) is the table's.
             metrics.append(_quantiles(f"air used {k[len('air_used_kg.'):]}", "kg", v))
+    for k, label, unit in (("peak_impact_m_s", "peak impact speed", "m/s"), ("min_separation_m", "min separation", "m")):
+        if k in columns:  # results written before contact events lack them
+            metrics.append(_quantiles(label, unit, columns[k]))
     coll = np.asarray(columns.get("collisions", np.zeros(n)), dtype=np.int64)
+    touch = np.asarray(columns.get("contact_events", np.zeros(n)), dtype=np.int64)
     grnd = np.asarray(columns.get("groundings", np.zeros(n)), dtype=np.int64)
     reasons: dict[str, int] = {}
     for r in columns.get("failure_reason", []):
@@ -146,6 +153,8 @@ def summarize(columns: dict[str, np.ndarray], title: str = "") -> Summary:
         runs_with_grounding=int((grnd > 0).sum()),
         failure_reasons=tuple(sorted(reasons.items(), key=lambda kv: (-kv[1], kv[0]))),
         title=title,
+        contact_events=int(touch.sum()),
+        runs_with_contact=int((touch > 0).sum()),
     )
 
 
@@ -174,7 +183,8 @@ def format_summary(s: Summary) -> str:
         qs = "  ".join(_num(q) for q in m.quantiles)
         lines.append(f"{name:<{width}}  {m.count:>6d}  {qs}  {_num(m.mean)}")
     lines.append("")
-    lines.append(f"collisions: {s.collisions} in {s.runs_with_collision} of {s.n_runs} runs; "
+    lines.append(f"contact events: {s.contact_events} in {s.runs_with_contact} of {s.n_runs} runs; "
+                 f"collision impulses: {s.collisions} in {s.runs_with_collision} of {s.n_runs} runs; "
                  f"groundings: {s.groundings} in {s.runs_with_grounding} of {s.n_runs} runs")
     if s.failure_reasons:
         lines.append("failures: " + ", ".join(f"{name} {count}" for name, count in s.failure_reasons))

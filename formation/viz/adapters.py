@@ -93,6 +93,10 @@ def events_from_steps(
     newly_grounded: np.ndarray | None = None,
     newly_lost: np.ndarray | None = None,
     states: np.ndarray | None = None,
+    contact_events: np.ndarray | None = None,
+    impact_speed_m_s: np.ndarray | None = None,
+    states_after: np.ndarray | None = None,
+    radius_m: float = PAPER_DIAMETER_M / 2,
 ) -> list[Event]:
     """Discrete events of ``K`` control steps.
 
@@ -107,6 +111,13 @@ def events_from_steps(
         edge_hit, newly_grounded, newly_lost: ``(K, A)`` bool.
         states: ``(K, A, 6)`` states at the start of each step; when given, a
             collision line reports the closing speed of the pair.
+        contact_events: ``(K, A, A)`` int, the world's contact events (touches
+            begun) per step; when given they are the ``contact`` events (one
+            per touch, with ``impact_speed_m_s`` ``(K, A, A)`` in the text and
+            label) instead of the rising edges of ``collided_with``.
+        states_after: ``(K, A, 6)`` states at the end of each step: places a
+            contact event's marker on the line of centres, at the first
+            agent's rim (``radius_m``).
 
     Returns:
         Events, time-ordered.
@@ -114,7 +125,20 @@ def events_from_steps(
     out: list[Event] = []
     names = list(agent_names)
     t = np.asarray(step_end_s, np.float64)
-    if collided_with is not None:
+    if contact_events is not None:
+        ce = np.asarray(contact_events)
+        speed = np.zeros(ce.shape) if impact_speed_m_s is None else np.asarray(impact_speed_m_s, np.float64)
+        for k, i, j in zip(*np.nonzero(ce > 0)):
+            if i >= j:
+                continue
+            label = f"{speed[k, i, j]:.3f} m/s"
+            where = None
+            if states_after is not None:
+                s = np.asarray(states_after, np.float64)[k]
+                d = s[j, :2] - s[i, :2]
+                where = tuple(float(v) for v in s[i, :2] + radius_m * d / max(np.hypot(*d), 1e-12))
+            out.append(Event(float(t[k]), "contact", f"{names[i]} - {names[j]} touch at {label}", "WARN", where, label))
+    elif collided_with is not None:
         c = np.asarray(collided_with, bool)
         for k, i, j in zip(*np.nonzero(_rising(c))):
             if i >= j:
@@ -189,7 +213,15 @@ def trajectory_from_steps(
         name: np.stack([np.asarray(getattr(e, name)) for e in events]) if events else None
         for name in ("collided_with", "edge_hit", "newly_grounded", "newly_lost")
     }
-    items = events_from_steps(time_s[1:], names, states=states[:-1], **stacked) if events else []
+    if events:
+        stacked["contact_events"] = np.stack([np.asarray(e.pair_contact_events) for e in events])
+        stacked["impact_speed_m_s"] = np.stack([np.asarray(e.impact_speed_m_s) for e in events])
+    radius = float(np.asarray(params.slider.platform.radius_m).reshape(-1)[0])
+    items = (
+        events_from_steps(time_s[1:], names, states=states[:-1], states_after=states[1:], radius_m=radius, **stacked)
+        if events
+        else []
+    )
     return VizTrajectory(
         time_s=time_s,
         states=states,
@@ -265,6 +297,9 @@ def trajectory_from_rollout(outputs: dict, scenario, run: int | None = None) -> 
         newly_grounded=_rising(o["traj/grounded"]),
         newly_lost=_rising(o["traj/lost"]),
         states=states[:-1],
+        contact_events=o.get("traj/pair_contact_events"),
+        impact_speed_m_s=o.get("traj/impact_speed_m_s"),
+        states_after=states[1:],
     )
     for p, spec in enumerate(scenario.phases):
         start, end = float(o["phase_start_s"][p]), float(o["phase_end_s"][p])

@@ -9,6 +9,7 @@ when several runs share one recording. ``docs/visualization.md`` draws the tree.
     <root>/table/task/slots             Boxes2D    formation slots, per phase
     <root>/table/task/zones             Ellipses2D rendezvous zones, per phase
     <root>/table/links                  LineStrips2D sensing links
+    <root>/table/contacts               Points2D   contact events (impact speed) and latches so far
     <root>/table/sliders/<name>/body        Ellipses2D disc
     <root>/table/sliders/<name>/centre      Points2D   centre + name label
     <root>/table/sliders/<name>/heading     Arrows2D   centre -> rim along X_B
@@ -25,6 +26,10 @@ import numpy as np
 
 #: The one timeline of every recording: simulated time, a duration in seconds.
 TIMELINE = "sim_time"
+
+#: Colours of the event markers on the table (RGBA): a contact event, a latch.
+CONTACT_COLOR = (230, 60, 40, 255)
+LATCH_COLOR = (40, 160, 90, 255)
 
 #: Per-agent series always plotted (when the trajectory has the data).
 BASE_SERIES = ("pressure_bar", "air_used_g", "speed_m_s", "yaw_rate_deg_s")
@@ -94,3 +99,7 @@ class Paths:
     @property
     def events(self) -> str:
         return self("events")
+
+    @property
+    def contacts(self) -> str:
+        return self("table", "contacts")

@@ -14,6 +14,8 @@ import rerun as rr
 
 from formation.viz import geometry as geo
 from formation.viz.entities import (
+    CONTACT_COLOR,
+    LATCH_COLOR,
     LINK_COLOR,
     LINK_ONE_WAY_COLOR,
     PORT_COLOR,
@@ -305,3 +307,28 @@ def events(paths: Paths, items) -> list[Batch]:
         "level": np.asarray([e.level for e in items]),
     }
     return [Batch(paths.events, rr.TextLog, fields, np.asarray([e.time_s for e in items], np.float64))]
+
+
+#: Radius of a contact or latch marker, m.
+MARKER_RADIUS_M = 0.03
+
+
+def markers(paths: Paths, items) -> list[Batch]:
+    """Contact events and latches as labelled points where they happened: the
+    row at each such event shows every one so far (the log has the text)."""
+    placed = sorted((e for e in items if e.position_m is not None), key=lambda e: e.time_s)
+    if not placed:
+        return []
+    xy = np.asarray([e.position_m for e in placed], np.float64)
+    color = np.asarray([LATCH_COLOR if e.kind == "latch" else CONTACT_COLOR for e in placed], np.uint8)
+    label = np.asarray([e.label or e.kind for e in placed])
+    rows = [np.arange(k + 1) for k in range(len(placed))]
+    idx = np.concatenate(rows)
+    fields = {
+        "positions": xy[idx],
+        "radii": np.full(len(idx), MARKER_RADIUS_M),
+        "colors": color[idx],
+        "labels": label[idx],
+    }
+    lengths = np.asarray([len(r) for r in rows], np.int64)
+    return [Batch(paths.contacts, rr.Points2D, fields, np.asarray([e.time_s for e in placed], np.float64), lengths)]

@@ -155,6 +155,7 @@ def log_trajectory(
     if not any(e.kind == "phase" for e in event_items):
         event_items += layers.phase_events(meta, t, tr.phase)
     batches += layers.events(paths, event_items)
+    batches += layers.markers(paths, event_items)
     for batch in batches:
         send(recording, batch)
 

@@ -138,12 +138,17 @@ class Event:
             ``success``, ``failure``, or anything else.
         text: the line shown.
         level: one of :data:`LEVELS`.
+        position_m: optional ``(x, y)`` on the table, m, where it happened (a
+            contact point, a latch); drawn as a labelled marker.
+        label: the marker's label (e.g. the impact speed).
     """
 
     time_s: float
     kind: str
     text: str
     level: str = "INFO"
+    position_m: tuple[float, float] | None = None
+    label: str = ""
 
     def __post_init__(self) -> None:
         if self.level not in LEVELS:

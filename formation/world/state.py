@@ -99,6 +99,8 @@ class StepEvents:
         contact_event_count: ``(A,)`` int32, touches that began this step, per agent.
         impact_speed_m_s: ``(A, A)`` symmetric, the largest normal approach speed
             at the start of a touch this step, m/s (0: no touch began).
+        min_separation_m: ``(A, A)`` symmetric, the closest approach this step,
+            centre distance minus radii, m (0: touched; ``inf`` on the diagonal).
         edge_hit: ``(A,)`` bool, bounced off an edge in any substep.
         edge_event_count: ``(A,)`` int32, edge touches that began this step.
         grounded: ``(A,)`` bool, grounded at the end of the step.
@@ -120,6 +122,7 @@ class StepEvents:
     pair_contact_events: jnp.ndarray
     contact_event_count: jnp.ndarray
     impact_speed_m_s: jnp.ndarray
+    min_separation_m: jnp.ndarray
     edge_hit: jnp.ndarray
     edge_event_count: jnp.ndarray
     grounded: jnp.ndarray

@@ -125,7 +125,7 @@ def _interactions(params: WorldParams, kin, grounded, carry: WorldCarry):
         near, dist2 = broadphase.within_reach_dist2(x, y, radius, active)
         if dist2 is not None:
             # The gate's distances give the closest approach for free.
-            both = active[:, None] & active[None, :]
+            both = active[:, None] & active[None, :] & ~np.eye(a, dtype=bool)
             min_dist2 = jnp.where(both, jnp.minimum(min_dist2, dist2), min_dist2)
         branch = functools.partial(_contact_branch, params.contact_passes)
         state = (x, y, vx, vy, contact, n_contact, touching, pair_events, impact)
@@ -297,6 +297,7 @@ def step(
         pair_contact_events=carry.pair_events,
         contact_event_count=jnp.sum(carry.pair_events, axis=1, dtype=jnp.int32),
         impact_speed_m_s=carry.impact,
+        min_separation_m=gap,
         edge_hit=carry.edge,
         edge_event_count=carry.n_edge_events,
         grounded=grounded,

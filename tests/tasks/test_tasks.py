@@ -26,6 +26,7 @@ def _events(a, collided=None):
         pair_contact_events=jnp.zeros((a, a), jnp.int32),
         contact_event_count=jnp.zeros((a,), jnp.int32),
         impact_speed_m_s=jnp.zeros((a, a)),
+        min_separation_m=jnp.full((a, a), jnp.inf),
         edge_hit=z,
         edge_event_count=jnp.zeros((a,), jnp.int32),
         grounded=z,

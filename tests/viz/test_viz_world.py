@@ -36,10 +36,19 @@ def test_collision_is_logged_when_it_happens(tmp_path, collision_run):
     assert contact[first, 0, 1], "the scripted sliders should touch"
     rec = read_recording(record(tr, meta_from_world(params, ["a", "b"]), path=tmp_path / "c.rrd"))
     log = rec.series("events", "TextLog:text")
-    collisions = [(t, r[0]) for t, r in zip(log.times, log.rows) if r[0].startswith("collision")]
+    collisions = [(t, r[0]) for t, r in zip(log.times, log.rows) if r[0].startswith("contact")]
     assert len(collisions) == 1  # one event per contact, not per step of contact
     t, text = collisions[0]
-    assert text.startswith("collision: a - b, closing at")
+    impact = float(out[first][1].impact_speed_m_s[0, 1])
+    assert impact > 0 and text == f"contact: a - b touch at {impact:.3f} m/s"
+    # A labelled marker at the contact point, on the line of centres at a's rim.
+    marker = rec.series("table/contacts", "Points2D:labels")
+    np.testing.assert_allclose(marker.times, [t])
+    assert marker.rows[0] == [f"{impact:.3f} m/s"]
+    xy = np.asarray(rec.series("table/contacts", "Points2D:positions").rows[0], float).reshape(-1, 2)[0]
+    after = tr.states[first + 1]
+    d = after[1, :2] - after[0, :2]
+    np.testing.assert_allclose(xy, after[0, :2] + 0.175 * d / np.linalg.norm(d), atol=1e-6)
     # Stamped at the end of the step in which the contact impulse happened.
     np.testing.assert_allclose(t, float(out[first][0].time_s))
     assert tr.states[first, 0, 0] < tr.states[first, 1, 0]  # approaching before it

@@ -87,6 +87,9 @@ def test_impact_speed_and_minimum_separation():
     np.testing.assert_allclose(ws.min_separation_m[0, 1], 0.0, atol=0.0)
     np.testing.assert_allclose(ws.min_separation_m[2, 3], miss, atol=SEPARATION_ATOL_M)
     assert float(ws.min_separation_m[2, 3]) >= miss - 1e-12  # sampling only ever overestimates
+    assert np.all(np.isinf(np.diag(ws.min_separation_m)))
+    step_min = np.min([np.asarray(e.min_separation_m) for e in events], axis=0)
+    np.testing.assert_array_equal(np.minimum(step_min, before), ws.min_separation_m)
     # The bounce (restitution 0.5) separates them: the touch ended.
     assert not bool(ws.touching[0, 1])
     began = [int(e.pair_contact_events[0, 1]) for e in events]
