@@ -24,7 +24,8 @@ def _scenario_text(path: str) -> str:
 
     text = resolve_scenario("goto_v1").read_text()
     text = text.replace('name = "goto_v1"', 'name = "goto_trained_v1"')
-    return text.replace('pressure_bar = 200.0', f'pressure_bar = 200.0\ncontroller = {{ policy = "trained", gains = {{ path = "{path}" }} }}')
+    # goto_v1's own controller (pose_pd) replaced by the trained one.
+    return text.replace('controller = "pose_pd"', f'controller = {{ policy = "trained", gains = {{ path = "{path}" }} }}')
 
 
 @pytest.mark.slow

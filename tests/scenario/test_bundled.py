@@ -1,7 +1,7 @@
 """Every bundled scenario (``bundled_names()``) flies under jit and vmap: 200
 dispersed runs in one compiled call each, and its bundled controllers succeed
 in >= 95 % of them (seeded); the budget-too-small scenario fails by grounding,
-never otherwise; the controller-less training scenario runs out of time.
+never otherwise.
 
 This is the expensive module (one XLA compile per scenario); the runs are
 float32, as the sweep flies them.
@@ -33,7 +33,7 @@ EXPECTED = {
     "leader_path_v1": "succeed",
     "fault_hold_dock_v1": "succeed",
     "docking_low_air_v1": "ground",  # the budget too small, by design
-    "goto_v1": "idle",  # the env's training scenario: no controller, it runs out of time
+    "goto_v1": "succeed",  # the env's training scenario, flown by its own pose_pd here
 }
 SCENARIOS = tuple(n for n in bundled_names() if EXPECTED.get(n) == "succeed")
 
@@ -107,22 +107,3 @@ def test_budget_too_small_fails_by_grounding():
 
 def test_every_bundled_scenario_has_an_expectation():
     assert set(bundled_names()) == set(EXPECTED)
-
-
-#: goto_v1's goal and tolerance (scenarios/goto_v1.toml), m.
-GOTO_CENTRE_M, GOTO_RMS_LIMIT_M = 2.0, 0.15
-
-
-@pytest.mark.slow
-def test_idle_training_scenario_runs_out_of_time():
-    """goto_v1 has no controller: a run succeeds only if it starts at the goal
-    (about 2 % of the dispersed starts); every other run times out."""
-    scenario, out = _fly("goto_v1")
-    _check_outputs(scenario, out)
-    ok = out["success"]
-    start = np.stack([out["dispersion/agents[0].position_m[0]"], out["dispersion/agents[0].position_m[1]"]], axis=-1)
-    at_goal = np.linalg.norm(start - GOTO_CENTRE_M, axis=-1) < GOTO_RMS_LIMIT_M
-    np.testing.assert_array_equal(ok, at_goal)
-    assert np.all(out["phase_status"][~ok, 0] == FAILED)
-    assert set(np.unique(out["phase_failure"][~ok, 0]).tolist()) <= {Failure.TIMEOUT, Failure.OUT_OF_TIME}
-    assert np.all(out["end_time_s"][~ok] == pytest.approx(scenario.duration_s))
