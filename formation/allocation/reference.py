@@ -22,7 +22,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import qpsolvers
+
 from formation.allocation.solver import default_weights
 
 #: piqp's first-try tolerances on the KKT residuals (its defaults are 1e-8 / 1e-9)
@@ -52,6 +52,10 @@ class ReferenceResult:
 
 def _qp(p, q, a_eq, b_eq, lb, ub, *, required=True):
     """piqp at the tight settings, retried at looser ones if it gives up."""
+    # Imported here: qpsolvers pulls in SciPy (0.7 s), which the simulator itself
+    # never needs, so importing formation (and a first env step) does not pay for it.
+    import qpsolvers
+
     for eps, gap in ((PIQP_EPS, PIQP_GAP_EPS), (1e-11, 1e-12), (1e-10, 1e-10), (1e-8, 1e-9)):
         x = qpsolvers.solve_qp(
             p,

@@ -38,6 +38,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from formation.cache import exported_jit
 from formation.env import actions as act_mod
 from formation.env import render as render_mod
 from formation.env.actions import N_MOTIONS
@@ -76,24 +77,38 @@ def kernels(core: FormationEnv):
         ``(reset(key) -> (key, buffers, obs), step(key, buffers, wrench, duty,
         use_wrench) -> (key, buffers, flat), unpack(buffers) -> EnvState)``.
     """
-    _, example = jax.eval_shape(core.reset, jax.random.PRNGKey(0))
-    packer = Packer(example)
+    # The packed layout needs a trace of reset: built on first use only, so a
+    # warm start that loads both programs from disk traces nothing.
+    example = functools.cache(lambda: jax.eval_shape(core.reset, jax.random.PRNGKey(0))[1])
+    packer = functools.cache(lambda: Packer(example()))
 
     def reset(key):
         key, use = jax.random.split(key)
         obs, state = core.reset(use)
-        return key, packer.pack(state), obs
+        return key, packer().pack(state), obs
 
     def step(key, buffers, wrench, duty, use_wrench):
         key, use = jax.random.split(key)
-        state = packer.unpack(buffers)
+        state = packer().unpack(buffers)
         mag, sat = act_mod.thrust_command(state.world_params, wrench, duty, use_wrench, state.done)
         obs, state, rew, term, trunc, info = core.step_command(use, state, mag, sat)
         f32 = lambda x: jnp.ravel(jnp.asarray(x, jnp.float32))  # noqa: E731
         parts = [obs, rew, term, trunc, info["air_used_kg"]] + [info[k] for k in COMMON_INFO]
-        return key, packer.pack(state), jnp.concatenate([f32(p) for p in parts])
+        return key, packer().pack(state), jnp.concatenate([f32(p) for p in parts])
 
-    return jax.jit(reset), jax.jit(step), jax.jit(packer.unpack)
+    def step_specs():
+        spec = jax.ShapeDtypeStruct
+        a, n = core.n_agents, core.n_thrusters
+        key = jax.eval_shape(jax.random.PRNGKey, 0)
+        buffers = jax.eval_shape(packer().pack, example())
+        return key, buffers, spec((a, 3), jnp.float32), spec((a, n), jnp.float32), spec((), jnp.bool_)
+
+    # Traced and lowered once per configuration and kept on disk (formation.cache).
+    static = repr(core)
+    reset_fn = exported_jit(reset, "env_reset", static, lambda: (jax.eval_shape(jax.random.PRNGKey, 0),))
+    step_fn = exported_jit(step, "env_step", static, step_specs)
+    unpack = jax.jit(lambda buffers: packer().unpack(buffers))
+    return reset_fn, step_fn, unpack
 
 
 @functools.lru_cache(maxsize=32)
