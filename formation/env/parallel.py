@@ -73,6 +73,9 @@ def kernels(core: FormationEnv):
     inside the kernel (``lax.cond``: the allocator runs only in the wrench
     mode), so every action mode shares the one compiled kernel.
 
+    ``reset`` and ``step`` are traced once per configuration and kept on disk
+    (:func:`formation.cache.exported_jit`): a new process loads them untraced.
+
     Returns:
         ``(reset(key) -> (key, buffers, obs), step(key, buffers, wrench, duty,
         use_wrench) -> (key, buffers, flat), unpack(buffers) -> EnvState)``.
