@@ -37,7 +37,7 @@ from formation import world
 from formation.controllers import POLICIES
 from formation.scenario import RunParams, Scenario, plan
 from formation.shapes import Key
-from formation.tasks import PolicyContext, timeline
+from formation.tasks import TASKS, PolicyContext, apply_captures, timeline
 from formation.thrusters import NO_MOTION
 
 #: What a command is, by kind: ``magnitude`` ``(A, N)`` N, ``wrench`` ``(A, 3)``
@@ -158,6 +158,10 @@ def advance(
     """
     ws2, events = WORLD_STEPS[kind](wp, ws, command, key=key)
     tl2, verdict = timeline.step(scenario, tl, wp, ws2, events)
+    # A phase that succeeded with a capture (docking): its touch is no contact
+    # event, and a latch welds the pair from the next substep on.
+    tasks = [TASKS[ph.task] for ph in scenario.phases]
+    ws2 = apply_captures(tasks, scenario.phases, ws2, events, tl.phase, verdict.succeeded)
     return ws2, tl2, events, verdict
 
 

@@ -45,6 +45,7 @@ name                        shape        meaning
 ``peak_impact_m_s``         (A, A)       largest approach speed at a touch's start, m/s
 ``min_separation_m``        (A, A)       closest approach, centre distance minus radii, m
 ``edge_event_count``        (A,) int32   edge touches begun until the end
+``latch_root``              (A,) int32   docking latch at the end: the agent each is welded to (-1: none)
 ``grounding_count``         () int32     agents grounded at the end
 ``reward_sum``              (A,)         sum of the tasks' rewards until the end
 ``dispersion/<path>``       ()           each dispersed value drawn, by field path
@@ -58,6 +59,7 @@ With ``record=True`` also (per control step, after the step):
 ``traj/done`` (T,) bool, ``traj/reward`` (T, A), ``traj/collided_with`` (T, A, A),
 ``traj/pair_contact_events`` (T, A, A) (touches begun in the step),
 ``traj/impact_speed_m_s`` (T, A, A) (their approach speed, 0 if none),
+``traj/latch_root`` (T, A) int32 (docking latches: the agent each is welded to, -1 none),
 ``traj/edge_hit`` (T, A), ``traj/grounded`` (T, A), ``traj/lost`` (T, A),
 ``traj/saturated`` (T, A), and ``traj/metric/<phase index>/<metric>`` (T,)
 (NaN while that phase is not active). ``traj/initial_state`` (A, 6) is the
@@ -149,6 +151,7 @@ def rollout(scenario: Scenario, key: Key, *, record: bool = False, dtype=jnp.flo
             "collided_with": ev.collided_with,
             "pair_contact_events": ev.pair_contact_events,
             "impact_speed_m_s": ev.impact_speed_m_s,
+            "latch_root": ws2.latch_root,
             "edge_hit": ev.edge_hit,
             "grounded": ev.grounded,
             "lost": ev.lost,
@@ -195,6 +198,7 @@ def rollout(scenario: Scenario, key: Key, *, record: bool = False, dtype=jnp.flo
         "peak_impact_m_s": fw.peak_impact_m_s,
         "min_separation_m": fw.min_separation_m,
         "edge_event_count": fw.edge_event_count,
+        "latch_root": fw.latch_root,
         "grounding_count": jnp.sum(fw.sliders.grounded).astype(jnp.int32),
         "reward_sum": c["reward_sum"],
     }

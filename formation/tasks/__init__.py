@@ -8,6 +8,7 @@ task's fields, metrics and reward).
 from __future__ import annotations
 
 from formation.tasks import docking, flight, formation_keeping, rendezvous
+from formation.tasks.contact import CONTACT_FIELDS, apply_captures, with_contact_limits
 from formation.tasks.base import (
     ACTIVE,
     FAILED,
@@ -22,9 +23,11 @@ from formation.tasks.base import (
     hold_context,
 )
 
-#: name -> Task. Add a task by adding it here.
+#: name -> Task. Add a task by adding it here. Every task gets the generic
+#: contact options (:func:`formation.tasks.contact.with_contact_limits`).
 TASKS: dict[str, Task] = {
-    t.name: t for t in (rendezvous.TASK, docking.TASK, formation_keeping.TASK, flight.FLY, flight.FLIGHT_TIME)
+    t.name: with_contact_limits(t)
+    for t in (rendezvous.TASK, docking.TASK, formation_keeping.TASK, flight.FLY, flight.FLIGHT_TIME)
 }
 
 
@@ -38,6 +41,7 @@ def get_task(name: str) -> Task:
 
 __all__ = [
     "ACTIVE",
+    "CONTACT_FIELDS",
     "FAILED",
     "NOT_REACHED",
     "SUCCEEDED",
@@ -47,6 +51,7 @@ __all__ = [
     "PolicyContext",
     "Task",
     "TaskStep",
+    "apply_captures",
     "budget_failure",
     "get_task",
     "hold_context",

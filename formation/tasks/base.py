@@ -149,6 +149,10 @@ class Task:
         fields: the task-specific field names a phase may set.
         metric_names: names of ``TaskStep.metrics``.
         parse, init, step, reference: the functions.
+        capture: optional ``criteria -> (i, j, latch)``: the pair whose touch at
+            the task's success is the task's own (docking's capture: not a
+            contact event, nor a collision), and whether it latches them
+            (:mod:`formation.tasks.contact`); None: no such pair.
     """
 
     name: str
@@ -159,6 +163,7 @@ class Task:
     init: Callable[..., Any]
     step: Callable[..., Any]
     reference: Callable[..., Any]
+    capture: Callable[..., Any] | None = None
 
 
 def participants_mask(agents: tuple[int, ...], n_agents: int) -> jnp.ndarray:

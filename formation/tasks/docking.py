@@ -14,8 +14,19 @@ centre distance within ``r_c + r_t + contact_margin_m``. At contact the dock
 succeeds if ``port_distance_m <= position_tol_m``, ``|angle_error| <=
 angle_tol_deg``, ``cone_angle <= cone_half_angle_deg`` and the relative speed
 (the larger of the step's start and end: the bounce hides the impact speed)
-``<= speed_tol_m_s``; any other contact is a *hard dock* failure. A grounded or
-lost participant fails the phase.
+``<= speed_tol_m_s``, and, where set (each off by default, so files keep their
+meaning), at the ports: the speed of the chaser's port point relative to the
+target's, rotation included (``v + omega x r_port`` of each),
+``<= port_speed_tol_m_s``; its part perpendicular to the target's port axis
+``<= lateral_speed_tol_m_s``; the relative yaw rate ``<= rate_tol_deg_s``
+(each the larger of the step's start and end, as the centres' speed). Any
+other contact is a *hard dock* failure. A grounded or lost participant fails
+the phase.
+
+The chaser-target touch of a successful dock is the capture
+(``Task.capture``): no contact event and no collision
+(:mod:`formation.tasks.contact`). With ``latch = true`` the pair is welded
+on success and flies on as one rigid body (:mod:`formation.world.latch`).
 
 Reference: the chaser is given the docked pose computed from the target's
 current pose (so a pose tracker could dock, without the cone guarantee), the
@@ -34,7 +45,7 @@ import jax.numpy as jnp
 
 from formation import dynamics
 from formation.pytree import pytree_dataclass
-from formation.errors import Where, check_table, number
+from formation.errors import Where, boolean, check_table, number
 from formation.tasks.base import Failure, TaskStep, Task, budget_failure, combine_failure, hold_context, team_reward
 from formation.tasks.common import agent_index
 from formation.world.sensing import wrap_angle
@@ -49,6 +60,10 @@ FIELDS = (
     "speed_tol_m_s",
     "cone_half_angle_deg",
     "contact_margin_m",
+    "port_speed_tol_m_s",
+    "lateral_speed_tol_m_s",
+    "rate_tol_deg_s",
+    "latch",
 )
 
 
@@ -64,6 +79,10 @@ class DockingCriteria:
     speed_tol_m_s: float
     cone_half_angle_rad: float
     contact_margin_m: float
+    port_speed_tol_m_s: float = math.inf
+    lateral_speed_tol_m_s: float = math.inf
+    rate_tol_rad_s: float = math.inf
+    latch: bool = False
 
 
 @pytree_dataclass
@@ -71,6 +90,7 @@ class DockingState:
     hold_pose: jnp.ndarray
     prev_speed_m_s: jnp.ndarray
     initial_distance_m: jnp.ndarray
+    prev_port_m_s: jnp.ndarray  # (port speed, lateral speed, |rate|) at the last step
 
 
 def parse(where: Where, raw: dict, ctx, agents):
@@ -96,11 +116,40 @@ def parse(where: Where, raw: dict, ctx, agents):
             number(where.key("cone_half_angle_deg"), raw.get("cone_half_angle_deg", 20.0), lo=0.0, hi=90.0, lo_open=True)
         ),
         contact_margin_m=number(where.key("contact_margin_m"), raw.get("contact_margin_m", 0.005), lo=0.0),
+        port_speed_tol_m_s=_tol(where, raw, "port_speed_tol_m_s"),
+        lateral_speed_tol_m_s=_tol(where, raw, "lateral_speed_tol_m_s"),
+        rate_tol_rad_s=math.radians(_tol(where, raw, "rate_tol_deg_s")),
+        latch=boolean(where.key("latch"), raw.get("latch", False)),
     )
+
+
+def _tol(where, raw, name):
+    """An optional tolerance (absent: not checked, ``inf``)."""
+    return number(where.key(name), raw[name], lo=0.0, lo_open=True) if name in raw else math.inf
 
 
 def _u(a):
     return jnp.stack([jnp.cos(a), jnp.sin(a)], axis=-1)
+
+
+def port_motion(c, wp, state6):
+    """``(3,)`` at the ports: the speed of the chaser's port point relative to
+    the target's (each ``v + omega x r_port``, so the rotation counts), its
+    lateral part (perpendicular to the target's port axis), m/s, and the
+    relative yaw rate ``|r_c - r_t|``, rad/s."""
+    r = wp.slider.platform.radius_m
+    sc, st = state6[c.chaser], state6[c.target]
+    oc = r[c.chaser] * _u(sc[2] + c.chaser_port_rad)
+    nt = _u(st[2] + c.target_port_rad)
+    ot = r[c.target] * nt
+
+    def at_port(s, o):  # v + omega x o, inertial
+        return dynamics.inertial_velocity(s) + s[5] * jnp.stack([-o[1], o[0]])
+
+    rel = at_port(sc, oc) - at_port(st, ot)
+    along = rel @ nt
+    lateral = rel - along * nt
+    return jnp.stack([jnp.sqrt(jnp.sum(rel * rel)), jnp.sqrt(jnp.sum(lateral * lateral)), jnp.abs(sc[5] - st[5])])
 
 
 def geometry(c, wp, state6):
@@ -126,7 +175,9 @@ def geometry(c, wp, state6):
 def init(c, wp, ws):
     s = ws.sliders.state
     dist, _, _, speed, _ = geometry(c, wp, s)
-    return DockingState(hold_pose=s[:, :3], prev_speed_m_s=speed, initial_distance_m=jnp.maximum(dist, 1e-3))
+    return DockingState(
+        hold_pose=s[:, :3], prev_speed_m_s=speed, initial_distance_m=jnp.maximum(dist, 1e-3), prev_port_m_s=port_motion(c, wp, s)
+    )
 
 
 def step(c, ts, wp, ws, events, phase_time_s):
@@ -137,11 +188,16 @@ def step(c, ts, wp, ws, events, phase_time_s):
     r = wp.slider.platform.radius_m
     contact = events.collided_with[c.chaser, c.target] | (centres <= r[c.chaser] + r[c.target] + c.contact_margin_m)
     impact = jnp.maximum(ts.prev_speed_m_s, speed)
+    port = port_motion(c, wp, s)
+    port_impact = jnp.maximum(ts.prev_port_m_s, port)  # as the centres: the bounce hides the impact
     within = (
         (dist <= c.position_tol_m)
         & (jnp.abs(angle) <= c.angle_tol_rad)
         & (cone <= c.cone_half_angle_rad)
         & (impact <= c.speed_tol_m_s)
+        & (port_impact[0] <= c.port_speed_tol_m_s)
+        & (port_impact[1] <= c.lateral_speed_tol_m_s)
+        & (port_impact[2] <= c.rate_tol_rad_s)
     )
     success = contact & within
     hard = jnp.where(contact & ~within, int(Failure.HARD_DOCK), 0)
@@ -153,9 +209,12 @@ def step(c, ts, wp, ws, events, phase_time_s):
         "angle_error_deg": jnp.degrees(angle),
         "cone_angle_deg": jnp.degrees(cone),
         "speed_m_s": speed,
+        "port_speed_m_s": port[0],
+        "lateral_speed_m_s": port[1],
+        "rate_deg_s": jnp.degrees(port[2]),
         "contact": contact,
     }
-    return ts.replace(prev_speed_m_s=speed), TaskStep(success=success, failure=failure, reward=team_reward(rew, a), metrics=metrics)
+    return ts.replace(prev_speed_m_s=speed, prev_port_m_s=port), TaskStep(success=success, failure=failure, reward=team_reward(rew, a), metrics=metrics)
 
 
 def reference(c, ts, wp, ws, phase_time_s):
@@ -179,9 +238,13 @@ TASK = Task(
     name="docking",
     summary="the chaser's port meets the target's within position/angle/speed tolerances, inside the approach cone",
     fields=FIELDS,
-    metric_names=("port_distance_m", "angle_error_deg", "cone_angle_deg", "speed_m_s", "contact"),
+    metric_names=(
+        "port_distance_m", "angle_error_deg", "cone_angle_deg", "speed_m_s",
+        "port_speed_m_s", "lateral_speed_m_s", "rate_deg_s", "contact",
+    ),  # fmt: skip
     parse=parse,
     init=init,
     step=step,
     reference=reference,
+    capture=lambda c: (c.chaser, c.target, c.latch),
 )

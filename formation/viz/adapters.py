@@ -97,6 +97,7 @@ def events_from_steps(
     impact_speed_m_s: np.ndarray | None = None,
     states_after: np.ndarray | None = None,
     radius_m: float = PAPER_DIAMETER_M / 2,
+    latch_root: np.ndarray | None = None,
 ) -> list[Event]:
     """Discrete events of ``K`` control steps.
 
@@ -118,6 +119,9 @@ def events_from_steps(
         states_after: ``(K, A, 6)`` states at the end of each step: places a
             contact event's marker on the line of centres, at the first
             agent's rim (``radius_m``).
+        latch_root: ``(K, A)`` int, the world's docking latches after each
+            step: a ``latch`` event (and marker, between the two centres) when
+            an agent is welded to another.
 
     Returns:
         Events, time-ordered.
@@ -125,6 +129,16 @@ def events_from_steps(
     out: list[Event] = []
     names = list(agent_names)
     t = np.asarray(step_end_s, np.float64)
+    if latch_root is not None:
+        lr = np.asarray(latch_root)
+        before = np.concatenate([np.full_like(lr[:1], -1), lr[:-1]])
+        for k, i in zip(*np.nonzero((lr >= 0) & (lr != before))):
+            j = int(lr[k, i])
+            where = None
+            if states_after is not None:
+                s = np.asarray(states_after, np.float64)[k]
+                where = tuple(float(v) for v in 0.5 * (s[i, :2] + s[j, :2]))
+            out.append(Event(float(t[k]), "latch", f"{names[i]} latched to {names[j]}: one rigid body", "INFO", where, "latched"))
     if contact_events is not None:
         ce = np.asarray(contact_events)
         speed = np.zeros(ce.shape) if impact_speed_m_s is None else np.asarray(impact_speed_m_s, np.float64)
@@ -216,6 +230,7 @@ def trajectory_from_steps(
     if events:
         stacked["contact_events"] = np.stack([np.asarray(e.pair_contact_events) for e in events])
         stacked["impact_speed_m_s"] = np.stack([np.asarray(e.impact_speed_m_s) for e in events])
+        stacked["latch_root"] = np.stack([np.asarray(w.latch_root) for w in states_ws[1:]])
     radius = float(np.asarray(params.slider.platform.radius_m).reshape(-1)[0])
     items = (
         events_from_steps(time_s[1:], names, states=states[:-1], states_after=states[1:], radius_m=radius, **stacked)
@@ -300,6 +315,7 @@ def trajectory_from_rollout(outputs: dict, scenario, run: int | None = None) -> 
         contact_events=o.get("traj/pair_contact_events"),
         impact_speed_m_s=o.get("traj/impact_speed_m_s"),
         states_after=states[1:],
+        latch_root=o.get("traj/latch_root"),
     )
     for p, spec in enumerate(scenario.phases):
         start, end = float(o["phase_start_s"][p]), float(o["phase_end_s"][p])

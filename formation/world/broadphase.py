@@ -123,15 +123,18 @@ def sweep_pairs(px, py, radius_m, window: int):
     return order, overflow
 
 
-def sweep_near(px, py, radius_m, active, order, window: int):
-    """Whether any active pair of the window overlaps (the cheap test)."""
+def sweep_near(px, py, radius_m, active, order, window: int, group=None):
+    """Whether any active pair of the window overlaps (the cheap test); pairs
+    of one latch ``group`` do not count."""
     xs, ys, rs, act = px[order], py[order], radius_m[order], active[order]
+    gs = jnp.arange(px.shape[0]) if group is None else group[order]
     near = jnp.asarray(False)
     for o in range(1, min(window, px.shape[0] - 1) + 1):
         dx = _shift(xs, o, jnp.inf) - xs
         dy = _shift(ys, o, 0.0) - ys
         reach = (rs + _shift(rs, o, 0.0)) * (1.0 + REACH_MARGIN)
-        near = near | jnp.any((dx * dx + dy * dy < reach * reach) & act & _shift(act, o, False))
+        apart = _shift(gs, o, -1) != gs
+        near = near | jnp.any((dx * dx + dy * dy < reach * reach) & act & _shift(act, o, False) & apart)
     return near
 
 
@@ -140,17 +143,18 @@ def sweep_contacts(xy, consts, *, window: int = SWEEP_WINDOW):
 
     Args:
         xy: ``(px, py, vx, vy)``, each ``(A,)``.
-        consts: ``(radius_m, inverse_mass_per_kg, restitution, active, order)``
-            with ``order`` from :func:`sweep_pairs` (no overflow).
+        consts: ``(radius_m, inverse_mass_per_kg, restitution, active, group,
+            order)`` with ``order`` from :func:`sweep_pairs` (no overflow) and
+            ``group`` the ``(A,)`` latch groups (:func:`contacts`).
         window: partners per disc.
 
     Returns:
         ``((px, py, vx, vy), impulse)`` as :func:`disc_contacts_xy`.
     """
     px, py, vx, vy = xy
-    radius, w, restitution, active, order = consts
+    radius, w, restitution, active, group, order = consts
     a = px.shape[0]
-    xs, ys, vxs, vys, rs, ws, act = (v[order] for v in (px, py, vx, vy, radius, w, active))
+    xs, ys, vxs, vys, rs, ws, act, gs = (v[order] for v in (px, py, vx, vy, radius, w, active, group))
     dvx = jnp.zeros_like(xs)
     dvy = jnp.zeros_like(xs)
     dpx = jnp.zeros_like(xs)
@@ -170,7 +174,7 @@ def sweep_contacts(xy, consts, *, window: int = SWEEP_WINDOW):
         fallback = jnp.sign(j_idx - order).astype(xs.dtype)
         nx = jnp.where(safe, dx * inv, fallback)
         ny = jnp.where(safe, dy * inv, 0.0)
-        valid = (idx + o < a) & act & _shift(act, o, False)
+        valid = (idx + o < a) & act & _shift(act, o, False) & (_shift(gs, o, -1) != gs)
         overlap = rs + _shift(rs, o, 0.0) - dist
         wj = _shift(ws, o, 0.0)
         wsum = ws + wj
@@ -194,13 +198,18 @@ def sweep_contacts(xy, consts, *, window: int = SWEEP_WINDOW):
 
 def contacts(n_passes, xy, consts, *, window: int = SWEEP_WINDOW):
     """``n_passes`` Jacobi passes, all pairs (``A < SWEEP_MIN_AGENTS``) or by
-    the sweep; returns ``((px, py, vx, vy), hit (A, A))``."""
-    radius, w, restitution, active = consts
+    the sweep; returns ``((px, py, vx, vy), hit (A, A))``. ``consts`` is
+    ``(radius_m, inverse_mass, restitution, active[, group])``; ``group``
+    ``(A,)`` int (latch groups, ``formation.world.latch``; default every disc
+    its own): discs of one group exchange no impulses."""
+    radius, w, restitution, active, *rest = consts
     a = xy[0].shape[0]
+    group = rest[0] if rest else jnp.arange(a, dtype=jnp.int32)
+    consts = (radius, w, restitution, active, group)
     hit = jnp.zeros((a, a), bool)
     for _ in range(n_passes):
         if a < SWEEP_MIN_AGENTS:
-            *xy, h = disc_contacts_xy(*xy, radius, w, restitution, active)
+            *xy, h = disc_contacts_xy(*xy, radius, w, restitution, active, group)
             xy = tuple(xy)
         else:
             order, overflow = sweep_pairs(xy[0], xy[1], radius, window)
@@ -210,22 +219,25 @@ def contacts(n_passes, xy, consts, *, window: int = SWEEP_WINDOW):
 
 
 def _all_pairs(xy, consts):
-    radius, w, restitution, active, _ = consts
-    *xy, h = disc_contacts_xy(*xy, radius, w, restitution, active)
+    radius, w, restitution, active, group, _ = consts
+    *xy, h = disc_contacts_xy(*xy, radius, w, restitution, active, group)
     return tuple(xy), h
 
 
-def within_reach_dist2(px, py, radius_m, active, *, window: int = SWEEP_WINDOW):
-    """:func:`any_within_reach` and, for tables below ``SWEEP_MIN_AGENTS``, the
-    ``(A, A)`` squared centre distances it was decided on (None above: the
-    sweep computes no all-pairs distances)."""
+def within_reach_dist2(px, py, radius_m, active, group, *, window: int = SWEEP_WINDOW):
+    """:func:`any_within_reach` (pairs of one latch ``group`` excluded) and,
+    for tables below ``SWEEP_MIN_AGENTS``, the ``(A, A)`` squared centre
+    distances it was decided on (None above: the sweep computes no all-pairs
+    distances)."""
     a = px.shape[0]
     if a >= SWEEP_MIN_AGENTS:
-        return any_within_reach(px, py, radius_m, active, window=window), None
+        order, overflow = sweep_pairs(px, py, radius_m, window)
+        return overflow | sweep_near(px, py, radius_m, active, order, window, group), None
     dist2 = pair_dist2(px, py)
     reach = (radius_m[:, None] + radius_m[None, :]) * (1.0 + REACH_MARGIN)
     upper = np.triu(np.ones((a, a), bool), 1)  # each pair once
-    near = jnp.any((dist2 < reach * reach) & upper & active[:, None] & active[None, :])
+    apart = group[:, None] != group[None, :]
+    near = jnp.any((dist2 < reach * reach) & upper & apart & active[:, None] & active[None, :])
     return near, dist2
 
 

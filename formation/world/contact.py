@@ -128,9 +128,11 @@ def disc_contacts(position_m, velocity_m_s, radius_m, inverse_mass_per_kg, resti
     return jnp.stack([px, py], axis=-1), jnp.stack([vx, vy], axis=-1), hit
 
 
-def disc_contacts_xy(px, py, vx, vy, radius_m, inverse_mass_per_kg, restitution, active):
+def disc_contacts_xy(px, py, vx, vy, radius_m, inverse_mass_per_kg, restitution, active, group=None):
     """:func:`disc_contacts` on separate ``(A,)`` components (what the world's
-    substep uses: no stacking). Returns ``(px, py, vx, vy, impulse)``."""
+    substep uses: no stacking). Returns ``(px, py, vx, vy, impulse)``.
+    ``group``: optional ``(A,)`` int, latch groups (``formation.world.latch``):
+    discs of one group never touch."""
     a = px.shape[0]
     # Separate x and y (A, A) arrays and one plain sum per component: measured
     # fastest on CPU (no reductions over a size-2 axis, no stacking).
@@ -147,6 +149,8 @@ def disc_contacts_xy(px, py, vx, vy, radius_m, inverse_mass_per_kg, restitution,
     nx = jnp.where(safe, dx * inv, fallback)
     ny = jnp.where(safe, dy * inv, 0.0)
     pair = active[:, None] & active[None, :] & (idx[:, None] != idx[None, :])
+    if group is not None:
+        pair = pair & (group[:, None] != group[None, :])
     overlap = radius_m[:, None] + radius_m[None, :] - dist
     w = inverse_mass_per_kg
     wsum = w[:, None] + w[None, :]

@@ -52,6 +52,10 @@ class WorldState:
             bumper at the end of the last substep.
         edge_event_count: ``(A,)`` int32, edge touches that began so far (a slider
             lost over a drop edge counts one).
+        latch_root: ``(A,)`` int32, the slider this one is latched to (the root
+            of its rigid group, :mod:`formation.world.latch`); -1: a root or free.
+        latch_offset: ``(A, 5)`` its fixed pose in the root's body frame,
+            ``[x (m), y (m), dtheta (rad), cos dtheta, sin dtheta]``.
     """
 
     sliders: SliderState
@@ -69,6 +73,8 @@ class WorldState:
     min_separation_m: jnp.ndarray
     edge_touching: jnp.ndarray
     edge_event_count: jnp.ndarray
+    latch_root: jnp.ndarray
+    latch_offset: jnp.ndarray
 
 
 @pytree_dataclass
@@ -180,4 +186,6 @@ def initial_world_state(params: WorldParams, states, pressure_bar) -> WorldState
         min_separation_m=separation_m(states[:, 0], states[:, 1], params.slider.platform.radius_m),
         edge_touching=jnp.zeros((a,), bool),
         edge_event_count=jnp.zeros((a,), jnp.int32),
+        latch_root=jnp.full((a,), -1, jnp.int32),
+        latch_offset=jnp.zeros((a, 5), dtype),
     )

@@ -14,6 +14,9 @@ Promises:
   of disc contacts (skipped when no pair is within reach or touching,
   :func:`formation.world.contact.any_overlap`); then the edges, last, so no
   slider ends a substep outside the table.
+* Docking latches (:mod:`formation.world.latch`): each substep, right after
+  the flight substep, latched sliders are projected onto their group's rigid
+  motion (momentum-conserving); members of a group exchange no impulses.
 * Contact that counts: before the impulses each substep the pairs' touching
   state is updated (:func:`formation.world.contact.touches`); a touch that
   begins is a *contact event* (counted per pair and agent, with its normal
@@ -33,7 +36,6 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import PRNGKeyArray
 
 from formation import pwm
@@ -42,7 +44,7 @@ from formation.allocation import allocate
 from formation.pytree import pytree_dataclass
 from formation.shapes import AgentInts, Magnitudes, Wrench
 from formation.thrusters import directed_motion_command
-from formation.world import broadphase
+from formation.world import broadphase, latch
 from formation.world.contact import bumper_edges_xy, drop_edges_xy, edge_touches, separation_m, touches
 from formation.world.params import WorldParams, check_agent_axis, tilt_accel_m_s2
 from formation.world.state import StepEvents, SubstepTrace, WorldState
@@ -91,9 +93,8 @@ def _contact_branch(n_passes, state, consts):
     when some pair is within reach or touching, so a skipped substep leaves
     ``touching`` all False, as it was."""
     x, y, vx, vy, contact, n_contact, touching, pair_events, impact = state
-    radius, w, restitution, active = consts
-    a = x.shape[0]
-    pair_ok = active[:, None] & active[None, :] & ~np.eye(a, dtype=bool)
+    radius, w, restitution, active, group = consts
+    pair_ok = active[:, None] & active[None, :] & (group[:, None] != group[None, :])
     touching, began, approach = touches(x, y, vx, vy, radius, pair_ok, touching)
     pair_events = pair_events + began.astype(jnp.int32)
     impact = jnp.where(began, jnp.maximum(impact, approach), impact)
@@ -102,7 +103,11 @@ def _contact_branch(n_passes, state, consts):
     return (*xy, contact, n_contact, touching, pair_events, impact), jnp.zeros((), bool)
 
 
-def _interactions(params: WorldParams, kin, grounded, carry: WorldCarry):
+def _weld_branch(kin, consts):
+    return latch.weld(kin, *consts), jnp.zeros((), bool)
+
+
+def _interactions(params: WorldParams, kin, grounded, carry: WorldCarry, group):
     """Contacts (and their events), then edges, on the inertial positions and
     velocities of ``kin``.
 
@@ -118,14 +123,15 @@ def _interactions(params: WorldParams, kin, grounded, carry: WorldCarry):
     min_dist2 = carry.min_dist2
     if a > 1:
         w = jnp.where(grounded, 0.0, 1.0 / params.slider.platform.mass_kg)
-        consts = (radius, w, params.contact_restitution, active)
+        consts = (radius, w, params.contact_restitution, active, group)
         # The contact work (and the (A, A) bookkeeping) only when some pair
         # is within reach or still touching: exactly a no-op otherwise; under
-        # vmap it runs for the batch if any environment needs it.
-        near, dist2 = broadphase.within_reach_dist2(x, y, radius, active)
+        # vmap it runs for the batch if any environment needs it. Latched
+        # pairs (one group) are neither.
+        near, dist2 = broadphase.within_reach_dist2(x, y, radius, active, group)
         if dist2 is not None:
             # The gate's distances give the closest approach for free.
-            both = active[:, None] & active[None, :] & ~np.eye(a, dtype=bool)
+            both = active[:, None] & active[None, :] & (group[:, None] != group[None, :])
             min_dist2 = jnp.where(both, jnp.minimum(min_dist2, dist2), min_dist2)
         branch = functools.partial(_contact_branch, params.contact_passes)
         state = (x, y, vx, vy, contact, n_contact, touching, pair_events, impact)
@@ -221,13 +227,23 @@ def step(
     def one(carry: WorldCarry, xs):
         alive = ~carry.lost  # at the substep's start
         flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=~carry.lost)
-        kin, lost, carry = _interactions(params, flight.kin, flight.grounded, carry)
+        if a > 1:
+            # The weld (docking latches), right after the flight substep; only
+            # when some slider is latched (under vmap: some environment's).
+            weld_consts = (
+                state.latch_root, state.latch_offset, sp.platform.mass_kg, sp.platform.inertia_kg_m2,
+                flight.grounded, ~carry.lost,
+            )  # fmt: skip
+            kin, _ = broadphase.when_any(jnp.any(state.latch_root >= 0), _weld_branch, flight.kin, weld_consts)
+            flight = flight.replace(kin=kin)
+        kin, lost, carry = _interactions(params, flight.kin, flight.grounded, carry, group)
         carry = carry.replace(flight=flight.replace(kin=kin), lost=lost, used_kg=carry.used_kg + used)
         ys = {"supply": supply, "alive": alive}
         if params.trace_substeps:
             ys["state"] = slider_model.state_of(kin)[0]
         return carry, ys
 
+    group = latch.group_of(state.latch_root)
     sliders = state.sliders
     init = WorldCarry(
         flight=slider_model.FlightCarry(
@@ -284,6 +300,8 @@ def step(
         min_separation_m=jnp.minimum(state.min_separation_m, gap),
         edge_touching=carry.edge_touching,
         edge_event_count=state.edge_event_count + carry.n_edge_events,
+        # A weld breaks when its member, or its root, is lost.
+        latch_root=jnp.where(lost | lost[group], -1, state.latch_root).astype(jnp.int32),
     )
     alive = ys["alive"]
     valve_open = jnp.where(alive[:, :, None], is_open, jnp.zeros_like(is_open))

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from formation.scenario import loads
-from formation.tasks import TASKS, Failure
+from formation.errors import ScenarioError
+from formation.tasks import TASKS, Failure, apply_captures
 from formation.world import StepEvents, default_world_params, initial_world_state
 
 R = 0.175
@@ -179,3 +180,108 @@ def test_tasks_jit():
     f = jax.jit(lambda ws: task.step(ph.criteria, task.init(ph.criteria, wp, ws), wp, ws, _events(2), jnp.asarray(1.0)))
     _, r = f(ws)
     assert bool(r.success)
+
+
+# ---------------------------------------------------------------- contact that counts
+
+#: Port kinematics of hand-made states: float64 rounding.
+PORT_ATOL = 1e-12
+
+
+def _touch(a, pairs, impact=0.0, sep=None):
+    """Events in which the pairs ``(i, j)`` began a touch at ``impact`` m/s
+    (``sep``: the step's closest approach of every pair, default ``inf``)."""
+    pe = np.zeros((a, a), np.int32)
+    for i, j in pairs:
+        pe[i, j] = pe[j, i] = 1
+    ev = _events(a, pe > 0)
+    sep = np.full((a, a), np.inf) if sep is None else np.asarray(sep, float)
+    return ev.replace(
+        pair_contact_events=jnp.asarray(pe),
+        contact_event_count=jnp.asarray(pe.sum(1)),
+        impact_speed_m_s=jnp.asarray(np.where(pe > 0, impact, 0.0)),
+        min_separation_m=jnp.asarray(sep),
+    )
+
+
+def test_docking_port_speed_includes_rotation():
+    # Docked, centres at rest, the target turning at 0.1 rad/s: its rear port
+    # moves at 0.1 x 0.175 m/s across the port axis.
+    rows = _docked()
+    rows[1][5] = 0.1
+    wp, ws = _world(rows)
+    _, r = _run(_docking(), wp, ws)
+    assert bool(r.success)  # the new checks are off by default
+    np.testing.assert_allclose(float(r.metrics["speed_m_s"]), 0.0, atol=PORT_ATOL)
+    np.testing.assert_allclose(float(r.metrics["port_speed_m_s"]), 0.1 * R, atol=PORT_ATOL)
+    np.testing.assert_allclose(float(r.metrics["lateral_speed_m_s"]), 0.1 * R, atol=PORT_ATOL)
+    np.testing.assert_allclose(float(r.metrics["rate_deg_s"]), math.degrees(0.1), atol=1e-9)
+    for extra, ok in (
+        ("port_speed_tol_m_s = 0.02", True),
+        ("port_speed_tol_m_s = 0.01", False),
+        ("lateral_speed_tol_m_s = 0.01", False),
+        ("rate_tol_deg_s = 6.0", True),
+        ("rate_tol_deg_s = 5.0", False),
+    ):
+        _, r = _run(_docking(extra), wp, ws)
+        assert bool(r.success) == ok and int(r.failure) == (0 if ok else Failure.HARD_DOCK), extra
+
+
+def test_contact_limits_fail_any_phase():
+    fly = 'task = "fly"\nduration_s = 10.0\nagents = ["a", "b"]\n'
+    wp, ws = _world([[1, 1, 0, 0, 0, 0], [2, 1, 0, 0, 0, 0], [2, 2, 0, 0, 0, 0], [1, 2, 0, 0, 0, 0]])
+    touch_ab, touch_cd = _touch(4, [(0, 1)], impact=0.2), _touch(4, [(2, 3)], impact=0.2)
+    plain = _phase(AGENTS4, fly)
+    assert type(plain.criteria).__name__ == "FlyCriteria"  # no option: the task's own criteria
+    assert int(_run(plain, wp, ws, events=touch_ab)[1].failure) == 0
+    for option, events, code in (
+        ("max_contact_events = 0", touch_ab, Failure.COLLISION),
+        ("max_contact_events = 0", touch_cd, 0),  # not participants
+        ("max_contact_events = 1", touch_ab, 0),
+        ("max_impact_speed_m_s = 0.1", touch_ab, Failure.COLLISION),
+        ("max_impact_speed_m_s = 0.3", touch_ab, 0),
+        ("min_separation_m = 0.05", _touch(4, [], sep=np.where(np.eye(4), np.inf, 0.01)), Failure.COLLISION),
+        ("min_separation_m = 0.005", _touch(4, [], sep=np.where(np.eye(4), np.inf, 0.01)), 0),
+    ):
+        ph = _phase(AGENTS4, fly + option)
+        assert ph.criteria.agents == (0, 1)  # read through to the task's criteria
+        assert int(_run(ph, wp, ws, events=events)[1].failure) == code, option
+    # Counted over the phase: the second event of a one-event allowance fails it.
+    ph = _phase(AGENTS4, fly + "max_contact_events = 1")
+    ts, r = _run(ph, wp, ws, events=touch_ab)
+    assert int(r.failure) == 0 and int(ts.events) == 1
+    _, r = _run(ph, wp, ws, events=touch_ab, ts=ts)
+    assert int(r.failure) == Failure.COLLISION
+
+
+def test_docking_capture_is_not_a_collision():
+    limits = "max_contact_events = 0\nmax_impact_speed_m_s = 0.01\nmin_separation_m = 0.1"
+    wp, ws = _world(_docked(speed=0.02))
+    _, r = _run(_docking(limits), wp, ws, events=_touch(2, [(0, 1)], impact=0.02, sep=[[np.inf, 0.0], [0.0, np.inf]]))
+    assert bool(r.success) and int(r.failure) == 0
+    # A touch that is no dock is the task's own failure (hard dock) first.
+    wp, ws = _world(_docked(dtheta_deg=25.0))
+    _, r = _run(_docking(limits), wp, ws, events=_touch(2, [(0, 1)], impact=0.02))
+    assert int(r.failure) == Failure.HARD_DOCK
+
+
+def test_capture_leaves_the_counts_and_latches():
+    wp, ws = _world(_docked(speed=0.02))
+    ev = _touch(2, [(0, 1)], impact=0.02)
+    ws = ws.replace(pair_contact_events=ev.pair_contact_events, contact_event_count=ev.contact_event_count)
+    for latch in (False, True):
+        ph = _docking(f"latch = {str(latch).lower()}")
+        task = TASKS["docking"]
+        out = apply_captures([task], [ph], ws, ev, jnp.asarray(0), jnp.asarray(True))
+        np.testing.assert_array_equal(out.contact_event_count, [0, 0])
+        np.testing.assert_array_equal(out.latch_root, [1, -1] if latch else [-1, -1])
+        kept = apply_captures([task], [ph], ws, ev, jnp.asarray(0), jnp.asarray(False))  # no success: no capture
+        np.testing.assert_array_equal(kept.contact_event_count, [1, 1])
+
+
+@pytest.mark.parametrize(
+    "field, value", [("max_contact_events", "-1"), ("max_impact_speed_m_s", '"fast"'), ("latch", '"yes"'), ("rate_tol_deg_s", "0.0")]
+)
+def test_contact_options_bad_values_name_the_field(field, value):
+    with pytest.raises(ScenarioError, match=field):
+        _docking(f"{field} = {value}")

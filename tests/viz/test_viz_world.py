@@ -87,3 +87,22 @@ def test_edge_grounding_and_loss_events():
     items = events_from_steps(t, ["a", "b"], edge_hit=edge, newly_grounded=grounded, newly_lost=lost)
     got = [(e.time_s, e.kind, e.text.split()[0]) for e in items]
     assert got == [(0.5, "edge", "a"), (1.0, "grounded", "b"), (1.5, "edge", "b"), (1.5, "lost", "a")]
+
+
+def test_latch_is_an_event_with_a_marker(tmp_path):
+    # Step 1 welds a to b (the world's latch_root), after a touch at 0.02 m/s.
+    t = np.array([0.5, 1.0, 1.5])
+    states = np.zeros((3, 2, 6))
+    states[:, 0, 0], states[:, 1, 0] = 1.0, 1.35
+    root = np.array([[-1, -1], [1, -1], [1, -1]])
+    contact = np.zeros((3, 2, 2), int)
+    contact[1, 0, 1] = contact[1, 1, 0] = 1
+    speed = np.where(contact > 0, 0.02, 0.0)
+    items = events_from_steps(
+        t, ["a", "b"], contact_events=contact, impact_speed_m_s=speed, states_after=states, latch_root=root
+    )
+    latch = [e for e in items if e.kind == "latch"]
+    assert len(latch) == 1 and latch[0].time_s == 1.0 and latch[0].text.startswith("a latched to b")
+    np.testing.assert_allclose(latch[0].position_m, (1.175, 0.0))
+    touch = [e for e in items if e.kind == "contact"]
+    assert len(touch) == 1 and touch[0].label == "0.020 m/s"
