@@ -11,7 +11,9 @@ A control step is ``sense -> act -> world.step -> timeline.step``:
 * :func:`advance` -- the command through the world (``world.step`` for thruster
   magnitudes, ``step_wrench`` for body wrenches through the allocator,
   ``step_motion`` for directed motions), then the phase machine judges the
-  step.
+  step; a phase that succeeded with a capture (docking) then has it applied
+  to the world (:func:`formation.tasks.apply_captures`: its touch is no
+  contact event; ``latch = true`` welds the pair).
 
 Promises:
 

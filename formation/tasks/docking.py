@@ -67,6 +67,18 @@ FIELDS = (
 )
 
 
+METRICS = (
+    "port_distance_m",
+    "angle_error_deg",
+    "cone_angle_deg",
+    "speed_m_s",
+    "port_speed_m_s",
+    "lateral_speed_m_s",
+    "rate_deg_s",
+    "contact",
+)
+
+
 @dataclasses.dataclass(frozen=True)
 class DockingCriteria:
     agents: tuple[int, ...]
@@ -238,10 +250,7 @@ TASK = Task(
     name="docking",
     summary="the chaser's port meets the target's within position/angle/speed tolerances, inside the approach cone",
     fields=FIELDS,
-    metric_names=(
-        "port_distance_m", "angle_error_deg", "cone_angle_deg", "speed_m_s",
-        "port_speed_m_s", "lateral_speed_m_s", "rate_deg_s", "contact",
-    ),  # fmt: skip
+    metric_names=METRICS,
     parse=parse,
     init=init,
     step=step,

@@ -93,7 +93,7 @@ def _contact_branch(n_passes, state, consts):
     when some pair is within reach or touching, so a skipped substep leaves
     ``touching`` all False, as it was."""
     x, y, vx, vy, contact, n_contact, touching, pair_events, impact = state
-    radius, w, restitution, active, group = consts
+    radius, _, _, active, group = consts
     pair_ok = active[:, None] & active[None, :] & (group[:, None] != group[None, :])
     touching, began, approach = touches(x, y, vx, vy, radius, pair_ok, touching)
     pair_events = pair_events + began.astype(jnp.int32)

@@ -266,7 +266,7 @@ def test_docking_capture_is_not_a_collision():
 
 
 def test_capture_leaves_the_counts_and_latches():
-    wp, ws = _world(_docked(speed=0.02))
+    _, ws = _world(_docked(speed=0.02))
     ev = _touch(2, [(0, 1)], impact=0.02)
     ws = ws.replace(pair_contact_events=ev.pair_contact_events, contact_event_count=ev.contact_event_count)
     for latch in (False, True):
