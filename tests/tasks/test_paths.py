@@ -184,3 +184,19 @@ def test_leader_path_refuses_a_fixed_start():
     with pytest.raises(ScenarioError, match="starts at the leader's pose"):
         _phase('reference = "leader"\nleader = "lead"\ncentre_m = [2.0, 2.0]\noffsets_m = { wing = [0.0, 1.0] }\n'
                'rms_limit_m = 0.05\n[[phases.path]]\nto_m = [2.0, 2.0]\nspeed_m_s = 0.1')
+
+
+def test_recorded_slots_follow_a_centre_path():
+    """The recordings' slot drawing (formation.viz.task_geometry) flies the same path."""
+    from formation.viz.task_geometry import task_geometry
+
+    ph = _phase('centre_m = [1.5, 2.0]\npath_heading = "along"\noffsets_m = { lead = [0.3, 0.0], wing = [-0.3, 0.0] }\n'
+                'rms_limit_m = 0.05\n[[phases.path]]\narc_deg = 90.0\nradius_m = 0.5\nduration_s = 10.0')
+    wp, ws = _world([[1.8, 2.0, 0, 0, 0, 0], [1.2, 2.0, 0, 0, 0, 0]])
+    t = np.arange(0.0, 12.0, 1.5)
+    states = np.broadcast_to(np.asarray(ws.sliders.state), (len(t), 2, 6))
+    _, slots, _, _ = task_geometry([ph], t, states, np.zeros(len(t), int), np.full(2, 0.175), ["lead", "wing"])
+    ts = TASKS["formation"].init(ph.criteria, wp, ws)
+    for k, tk in enumerate(t):
+        ctx = TASKS["formation"].reference(ph.criteria, ts, wp, ws, jnp.asarray(tk))
+        np.testing.assert_allclose(slots[k], np.asarray(ctx.ref_pose[:, :2]), atol=TOL)
