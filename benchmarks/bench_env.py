@@ -14,7 +14,15 @@ one MPE2 step is one Euler step.
 
 Table 2: environment-steps and agent-control-steps per second of
 ``jax.jit(jax.vmap(env.step))`` inside a ``lax.scan`` of ``--steps`` steps
-(auto-reset on), for each batch size. Timings never asserted (tests don't).
+(auto-reset on), for each batch size.
+
+Table 3 (``--sb3``): SB3 vector envs over the same scenario and number of
+environments, in the same run: the batched ``FormationVecEnv`` (one jitted
+call per step for every environment) against SuperSuit's vectorization of
+the PettingZoo env (``policies/train_sb3.make_vec_env``: one adapter step per
+copy). Agent-steps/s of the bare vector env (random actions, after a warm-up)
+and of SB3 PPO learning through it (``--sb3-ppo-steps`` timesteps, rollout and
+update included), and the ratio. Timings never asserted (tests don't).
 """
 
 from __future__ import annotations
@@ -121,6 +129,57 @@ def bench_functional(scenario: str, sizes, n_steps: int, repeats: int) -> list[t
     return rows
 
 
+def _time_vec(vec, n_steps: int) -> float:
+    """Agent-steps/s of a vector env under random actions (after a warm-up)."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    space = vec.action_space
+
+    def actions():
+        if hasattr(space, "n"):
+            return rng.integers(0, space.n, vec.num_envs)
+        return rng.uniform(space.low, space.high, (vec.num_envs,) + space.shape).astype(np.float32)
+
+    vec.reset()
+    for _ in range(5):
+        vec.step(actions())
+    t0 = time.perf_counter()
+    for _ in range(n_steps):
+        vec.step(actions())
+    return vec.num_envs * n_steps / (time.perf_counter() - t0)
+
+
+def _time_ppo(vec, timesteps: int, n_steps: int) -> float:
+    """Agent-steps/s of SB3 PPO learning through ``vec`` (after one warm-up rollout)."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    model = PPO("MlpPolicy", VecMonitor(vec), n_steps=n_steps, batch_size=256, n_epochs=2, verbose=0, device="cpu", seed=0)
+    model.learn(total_timesteps=n_steps * vec.num_envs)  # compile, warm up
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=timesteps, reset_num_timesteps=False)
+    return timesteps / (time.perf_counter() - t0)
+
+
+def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: int) -> list[tuple[str, int, float, float]]:
+    from formation.env.sb3_vec import FormationVecEnv
+    from policies.train_sb3 import make_vec_env
+
+    rows = []
+    for name, make in (
+        ("SuperSuit over the PettingZoo env", lambda: make_vec_env(scenario, mode, n_envs)[0]),
+        ("FormationVecEnv (batched, one jitted call)", lambda: FormationVecEnv(scenario, n_envs, action_mode=mode)),
+    ):
+        vec = make()
+        steps = n_steps if "Formation" in name else max(n_steps // 10, 20)
+        env_rate = _time_vec(vec, steps)
+        ppo_rate = _time_ppo(vec, ppo_steps, 32) if ppo_steps else float("nan")
+        rows.append((name, vec.num_envs, env_rate, ppo_rate))
+        vec.close()
+    return rows
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenarios", default="goto_v1,docking_v1,rendezvous_v1", help="PettingZoo table: formation scenarios")
@@ -131,6 +190,12 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--skip-pettingzoo", action="store_true")
     p.add_argument("--skip-functional", action="store_true")
+    p.add_argument("--sb3", action="store_true", help="table 3: SB3 vector envs (needs stable-baselines3, supersuit)")
+    p.add_argument("--sb3-scenario", default="rendezvous_v1")
+    p.add_argument("--sb3-mode", default="wrench")
+    p.add_argument("--sb3-envs", type=int, default=64, help="environments in each vector env (x agents = sub-environments)")
+    p.add_argument("--sb3-steps", type=int, default=50, help="vector-env steps timed (SuperSuit: a tenth, at least 20)")
+    p.add_argument("--sb3-ppo-steps", type=int, default=0, help="PPO timesteps timed per path (0: skip the PPO column)")
     args = p.parse_args(argv)
 
     import jax
@@ -149,6 +214,14 @@ def main(argv=None) -> int:
         print(f"{'batch':>6s} {'env-steps/s':>12s} {'agent-steps/s':>14s} {'agent-substeps/s':>17s} {'compile s':>10s}")
         for b, es, ags, comp in rows:
             print(f"{b:6d} {es:12.0f} {ags:14.0f} {ags * 50:17.3g} {comp:10.1f}")
+    if args.sb3:
+        rows = bench_sb3(args.sb3_scenario, args.sb3_mode, args.sb3_envs, args.sb3_steps, args.sb3_ppo_steps)
+        print(f"\nSB3 vector envs ({args.sb3_scenario}, {args.sb3_mode} mode, {args.sb3_envs} environments), agent-steps/s, same run")
+        print(f"{'vector env':46s} {'sub-envs':>8s} {'env step':>10s} {'PPO learn':>10s}")
+        for name, n, env_rate, ppo_rate in rows:
+            print(f"{name:46s} {n:8d} {env_rate:10.0f} {ppo_rate:10.0f}")
+        (_, _, e0, p0), (_, _, e1, p1) = rows
+        print(f"{'ratio (batched / SuperSuit)':46s} {'':8s} {e1 / e0:9.1f}x {p1 / p0:9.1f}x")
     return 0
 
 

@@ -1,9 +1,12 @@
-"""Train Stable-Baselines3 PPO on the PettingZoo env, through SuperSuit's
-vectorization with parameter sharing (every agent is one sub-environment of
-one shared policy).
+"""Train Stable-Baselines3 PPO on a scenario with parameter sharing (every
+agent is one sub-environment of one shared policy), through the batched
+vector env ``formation.env.sb3_vec.FormationVecEnv`` (default: one jitted call
+per step for every environment) or SuperSuit over the PettingZoo env
+(``--vec supersuit``: one adapter step per env copy). Episode returns and
+lengths are logged through ``VecMonitor``.
 
     python policies/train_sb3.py --timesteps 200000            # goto_v1, wrench mode
-    python policies/train_sb3.py --scenario rendezvous_v1 --envs 4
+    python policies/train_sb3.py --scenario rendezvous_v1 --envs 64
 
 Needs ``stable-baselines3``, ``supersuit`` and ``torch`` (CPU is plenty).
 Writes the actor in the same ``.npz`` format as ``policies/train_ippo.py``
@@ -35,6 +38,13 @@ def make_vec_env(scenario: str, action_mode: str, n_envs: int):
     return ss.concat_vec_envs_v1(vec, n_envs, num_cpus=0, base_class="stable_baselines3"), env
 
 
+def make_batched_vec_env(scenario: str, action_mode: str, n_envs: int, seed: int = 0):
+    """The batched vector env: ``n_envs`` environments x agents, one jitted call per step."""
+    from formation.env.sb3_vec import FormationVecEnv
+
+    return FormationVecEnv(scenario, n_envs, seed=seed, action_mode=action_mode)
+
+
 def export_actor(model) -> list[dict]:
     """SB3 ``MlpPolicy`` actor (policy net + action net) as our MLP layers."""
     import numpy as np
@@ -52,7 +62,9 @@ def main(argv=None) -> int:
     p.add_argument("--scenario", default="goto_v1")
     p.add_argument("--action-mode", default="wrench", choices=("wrench", "duty", "motion"))
     p.add_argument("--timesteps", type=int, default=200_000)
-    p.add_argument("--envs", type=int, default=4, help="copies of the PettingZoo env (x agents = SB3 sub-environments)")
+    p.add_argument("--envs", type=int, default=16, help="environments (x agents = SB3 sub-environments)")
+    p.add_argument("--vec", default="formation", choices=("formation", "supersuit"), help="vector env: the batched one or SuperSuit's")
+    p.add_argument("--verbose", type=int, default=1, help="SB3 verbosity (1: a table of ep_rew_mean, ep_len_mean, ... per rollout)")
     p.add_argument("--n-steps", type=int, default=256, help="PPO rollout length per sub-environment")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="output .npz (default policies/trained/<scenario>_<mode>_sb3.npz)")
@@ -60,12 +72,17 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecMonitor
 
-    vec, _ = make_vec_env(args.scenario, args.action_mode, args.envs)
-    # SB3 seeds a vec env through `venv.seed()`, which SuperSuit's ConcatVecEnv
-    # lacks: seed torch/numpy here and the PettingZoo envs at their first reset.
     set_random_seed(args.seed)
-    vec.venv.reset(seed=args.seed)  # ConcatVecEnv seeds its copies seed, seed + 1, ...
+    if args.vec == "formation":
+        vec = make_batched_vec_env(args.scenario, args.action_mode, args.envs, args.seed)
+    else:
+        vec, _ = make_vec_env(args.scenario, args.action_mode, args.envs)
+        # SB3 seeds a vec env through `venv.seed()`, which SuperSuit's ConcatVecEnv
+        # lacks: seed the PettingZoo envs at their first reset.
+        vec.venv.reset(seed=args.seed)  # ConcatVecEnv seeds its copies seed, seed + 1, ...
+    vec = VecMonitor(vec)  # episode returns and lengths into SB3's log (ep_rew_mean, ep_len_mean)
     model = PPO(
         "MlpPolicy",
         vec,
@@ -73,11 +90,14 @@ def main(argv=None) -> int:
         batch_size=min(64, args.n_steps * vec.num_envs),
         learning_rate=1e-3,
         gamma=0.98,
-        verbose=0,
+        verbose=args.verbose,
         device="cpu",
     )
     model.learn(total_timesteps=args.timesteps)
     vec.close()
+    returns = [e["r"] for e in model.ep_info_buffer]
+    if returns:
+        print(f"last {len(returns)} episodes (per agent): mean return {sum(returns) / len(returns):.2f}")
 
     out = Path(args.out) if args.out else ROOT / "policies" / "trained" / f"{args.scenario}_{args.action_mode}_sb3.npz"
     out.parent.mkdir(parents=True, exist_ok=True)

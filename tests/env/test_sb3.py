@@ -1,5 +1,6 @@
-"""Stable-Baselines3 PPO through SuperSuit's parameter-sharing vectorization
-runs on the PettingZoo env (a few hundred steps; skipped without SB3)."""
+"""``policies/train_sb3.py``: Stable-Baselines3 PPO through the batched vector
+env and through SuperSuit's parameter-sharing vectorization of the PettingZoo
+env (a few hundred steps each; skipped without SB3), logging returns."""
 
 from __future__ import annotations
 
@@ -15,10 +16,14 @@ pytestmark = pytest.mark.skipif(
 )
 
 
-def test_sb3_smoke(tmp_path):
+@pytest.mark.parametrize("vec", ["formation", "supersuit"])
+def test_sb3_smoke(tmp_path, capsys, vec):
     sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
     from policies.train_sb3 import main
 
     out = tmp_path / "sb3.npz"
-    assert main(["--timesteps", "256", "--n-steps", "64", "--out", str(out)]) == 0
+    # 2 envs x 64 steps x 3 rollouts: goto_v1's 60-step episodes end, so VecMonitor logs returns.
+    assert main(["--vec", vec, "--envs", "2", "--timesteps", "384", "--n-steps", "64", "--out", str(out)]) == 0
     assert out.is_file()
+    log = capsys.readouterr().out
+    assert "ep_rew_mean" in log and "mean return" in log

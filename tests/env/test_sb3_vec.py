@@ -1,0 +1,76 @@
+"""The batched SB3 vector env (``formation/env/sb3_vec.py``): SB3's vec-env
+contract (shapes, spaces, ``terminal_observation`` and ``TimeLimit.truncated``
+at an episode's end, the returned observation is the next episode's),
+seeding, SB3's own ``VecCheckNan`` and ``VecMonitor`` wrappers, and PPO
+learning through it for a few hundred steps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3", reason="needs stable-baselines3 (the rl extra)")
+from stable_baselines3 import PPO  # noqa: E402
+from stable_baselines3.common.vec_env import VecCheckNan, VecEnv, VecMonitor  # noqa: E402
+
+from env_case import MULTI  # noqa: E402
+from formation.env.sb3_vec import FormationVecEnv  # noqa: E402
+
+#: A short episode, so the tests cross episode ends.
+MAX_STEPS = 5
+N_ENVS = 2
+
+
+@pytest.fixture(scope="module")
+def vec():
+    return FormationVecEnv(MULTI, N_ENVS, action_mode="motion", max_steps=MAX_STEPS, resample_every=3)
+
+
+def _run(vec, seed, steps):
+    vec.seed(seed)
+    obs = vec.reset()
+    rng = np.random.default_rng(0)
+    rows = [obs]
+    for _ in range(steps):
+        obs, rew, done, infos = vec.step(rng.integers(0, 7, vec.num_envs))
+        rows.append((obs, rew, done, infos))
+    return rows
+
+
+def test_vec_env_contract(vec):
+    assert isinstance(vec, VecEnv) and vec.num_envs == N_ENVS * 4
+    obs = vec.reset()
+    assert obs.shape == (vec.num_envs,) + vec.observation_space.shape and obs.dtype == np.float32
+    assert all(vec.observation_space.contains(o) for o in obs)
+    rows = _run(vec, 1, MAX_STEPS + 2)
+    for t, (obs, rew, done, infos) in enumerate(rows[1:], start=1):
+        assert obs.shape == rows[0].shape and rew.shape == done.shape == (vec.num_envs,)
+        assert isinstance(infos, list) and len(infos) == vec.num_envs
+        assert all(vec.observation_space.contains(o) for o in obs)
+        # Every sub-environment of an environment ends together (black death), here by truncation at MAX_STEPS.
+        assert done.tolist() == [t == MAX_STEPS] * vec.num_envs
+        for i in np.flatnonzero(done):
+            term = infos[i]["terminal_observation"]
+            assert term.shape == vec.observation_space.shape
+            assert infos[i]["TimeLimit.truncated"] is True
+            assert not np.array_equal(term, obs[i])  # the returned observation is the new episode's
+    assert vec.get_attr("render_mode") == [None] * vec.num_envs
+    assert vec.env_is_wrapped(VecMonitor) == [False] * vec.num_envs
+
+
+def test_same_seed_same_trajectory(vec):
+    a, b, c = _run(vec, 7, 8), _run(vec, 7, 8), _run(vec, 8, 8)
+    np.testing.assert_array_equal(a[0], b[0])
+    for x, y in zip(a[1:], b[1:]):
+        np.testing.assert_array_equal(x[0], y[0])
+        np.testing.assert_array_equal(x[1], y[1])
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_sb3_wrappers_and_ppo(vec):
+    venv = VecMonitor(VecCheckNan(vec, raise_exception=True))
+    model = PPO("MlpPolicy", venv, n_steps=MAX_STEPS * 2, batch_size=16, n_epochs=1, verbose=0, device="cpu", seed=0)
+    model.learn(total_timesteps=MAX_STEPS * 2 * vec.num_envs * 2)
+    eps = list(model.ep_info_buffer)
+    assert len(eps) >= vec.num_envs  # VecMonitor logged every sub-environment's episodes
+    assert all(e["l"] == MAX_STEPS and np.isfinite(e["r"]) for e in eps)
