@@ -319,6 +319,8 @@ class FormationEnv:
         ``saturated`` ``(A,)``, ``collisions`` ``(A,)`` this step,
         ``task_reward`` ``(A,)`` the phase's own shaped reward this step
         (before the weights of :class:`~formation.env.RewardConfig`),
+        ``alive`` ``(A,)`` the agent is still in the episode (``~state.done``:
+        the static-shape form of PettingZoo's agent removal),
         ``pressure_bar``-free (read the state for ground truth)."""
         fail = state.timeline.failure
         first_fail = jnp.max(fail)  # codes of a finished timeline: at most one non-zero
@@ -332,6 +334,7 @@ class FormationEnv:
             "saturated": saturated,
             "collisions": events.collision_count,
             "task_reward": verdict.reward,
+            "alive": ~state.done,
         }
 
     def null_actions(self) -> Actions:

@@ -174,11 +174,29 @@ def participants_mask(agents: tuple[int, ...], n_agents: int) -> jnp.ndarray:
     return jnp.asarray(m, bool)
 
 
-def budget_failure(world_state, participants) -> jnp.ndarray:
+#: What a participant's own failure (grounded, lost) does to a phase
+#: (``docs/env.md``, "Agent removal"): ``team`` fails the phase; ``leave``
+#: removes the agent and the others go on.
+AGENT_FAILURE_MODES = ("team", "leave")
+
+
+def alive(world_state) -> jnp.ndarray:
+    """``(A,)`` bool: the agent is neither grounded nor lost."""
+    return ~(world_state.sliders.grounded | world_state.lost)
+
+
+def budget_failure(world_state, participants, *, leave: bool = False, min_left: int = 1) -> jnp.ndarray:
     """Failure code from the air budget and the table: GROUNDED if a participant
-    grounded, else LOST if one fell off, else NONE (int32 scalar)."""
+    grounded, else LOST if one fell off, else NONE (int32 scalar).
+
+    With ``leave`` (static) a failed participant leaves instead: the phase
+    fails (with the same codes) only when fewer than ``min_left`` participants
+    are still alive."""
     grounded = jnp.any(world_state.sliders.grounded & participants)
     lost = jnp.any(world_state.lost & participants)
+    if leave:
+        short = jnp.sum(alive(world_state) & participants) < min_left
+        grounded, lost = short & grounded, short & lost
     return jnp.where(grounded, int(Failure.GROUNDED), jnp.where(lost, int(Failure.LOST), int(Failure.NONE))).astype(jnp.int32)
 
 

@@ -4,7 +4,9 @@ Metrics (per step): ``spread_m`` (largest distance of a participant from the
 participants' centroid), ``rel_speed_m_s`` (largest speed relative to the
 centroid velocity). Success: ``spread_m <= radius_m`` and ``rel_speed_m_s <=
 max_rel_speed_m_s`` held for ``hold_s``. Failure: a participant grounds or is
-lost. Reference for controllers: every participant is given the centroid at
+lost (``agent_failure = "team"``, the default), or, with ``agent_failure =
+"leave"``, fewer than two participants are left: a failed participant leaves
+and the metrics are over the others. Reference for controllers: every participant is given the centroid at
 the phase start (a pose tracker would converge on it; the consensus
 controller ignores it and uses relative sensing).
 
@@ -20,10 +22,12 @@ import jax.numpy as jnp
 
 from formation import dynamics
 from formation.pytree import pytree_dataclass
-from formation.errors import Where, check_table, number
-from formation.tasks.base import Failure, TaskStep, Task, budget_failure, hold_context, team_reward
+from formation.errors import Where, check_table, number, string
+from formation.tasks.base import AGENT_FAILURE_MODES, Failure, TaskStep, Task, alive, budget_failure, hold_context, team_reward
 
-FIELDS = ("radius_m", "max_rel_speed_m_s", "hold_s")
+FIELDS = ("radius_m", "max_rel_speed_m_s", "hold_s", "agent_failure")
+#: A rendezvous needs two participants: under ``agent_failure = "leave"`` it fails below that.
+MIN_LEFT = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,6 +36,7 @@ class RendezvousCriteria:
     radius_m: float
     max_rel_speed_m_s: float
     hold_s: float
+    agent_failure: str = "team"
 
 
 @pytree_dataclass
@@ -49,7 +54,12 @@ def parse(where: Where, raw: dict, ctx, agents):
         radius_m=number(where.key("radius_m"), raw["radius_m"], lo=0.0, lo_open=True),
         max_rel_speed_m_s=number(where.key("max_rel_speed_m_s"), raw.get("max_rel_speed_m_s", 0.02), lo=0.0, lo_open=True),
         hold_s=number(where.key("hold_s"), raw.get("hold_s", 0.0), lo=0.0),
+        agent_failure=_agent_failure(where.key("agent_failure"), raw.get("agent_failure", "team")),
     )
+
+
+def _agent_failure(where: Where, raw) -> str:
+    return string(where, raw, choices=AGENT_FAILURE_MODES)
 
 
 def _mask(c, a):
@@ -59,7 +69,7 @@ def _mask(c, a):
 def group_metrics(state6, mask):
     """Spread (max distance to centroid) and max speed relative to the centroid."""
     w = mask.astype(state6.dtype)
-    n = jnp.sum(w)
+    n = jnp.maximum(jnp.sum(w), 1.0)  # nobody left (agent_failure = "leave"): zeros, not NaN
     p = state6[:, :2]
     v = dynamics.inertial_velocity(state6)
     pc = jnp.sum(w[:, None] * p, axis=0) / n
@@ -81,13 +91,15 @@ def init(c, wp, ws):
 def step(c, ts, wp, ws, events, phase_time_s):
     s = ws.sliders.state
     a = s.shape[0]
-    mask = _mask(c, a)
+    participants = _mask(c, a)
+    leave = c.agent_failure == "leave"
+    mask = participants & alive(ws) if leave else participants  # the ones who left are not judged
     spread, rel, _ = group_metrics(s, mask)
     ok = (spread <= c.radius_m) & (rel <= c.max_rel_speed_m_s)
     dt = wp.slider.timing.control_dt_s
     held = jnp.where(ok, ts.held_s + dt, 0.0)
     success = ok & (held >= c.hold_s - 1e-6)
-    failure = budget_failure(ws, mask)
+    failure = budget_failure(ws, participants, leave=leave, min_left=MIN_LEFT)
     r = -(spread / c.radius_m) - 0.5 * (rel / c.max_rel_speed_m_s)
     r = r + jnp.where(success, 10.0, 0.0) - jnp.where(failure != Failure.NONE, 10.0, 0.0)
     return ts.replace(held_s=held), TaskStep(

@@ -46,16 +46,17 @@ def test_steps_under_jit_and_vmap_and_auto_resets(env):
             obs, state = carry
             k_act, k_step = jax.random.split(k)
             obs, state, rew, dones, infos = env.step(k_step, state, _actions(env, k_act))
-            return (obs, state), (obs["s1"], rew["s1"], dones["s1"], dones["__all__"], state.env.step)
+            return (obs, state), (obs["s1"], rew["s1"], dones["s1"], dones["__all__"], state.env.step, infos["alive"][0])
 
         return jax.lax.scan(body, (obs, state), jax.random.split(key, MAX_STEPS + 2))[1]
 
-    obs, rew, done, done_all, step = jax.device_get(jax.jit(jax.vmap(rollout))(jax.random.split(jax.random.PRNGKey(0), N_ENVS)))
+    obs, rew, done, done_all, step, alive = jax.device_get(jax.jit(jax.vmap(rollout))(jax.random.split(jax.random.PRNGKey(0), N_ENVS)))
     assert obs.shape == (N_ENVS, MAX_STEPS + 2, env.core.obs_size) and rew.shape == (N_ENVS, MAX_STEPS + 2)
     low, high = env.core.observation_bounds
     assert np.all(obs >= low) and np.all(obs <= high) and np.all(np.isfinite(rew))
     # Truncated at MAX_STEPS (unless a random flight ended sooner), then JaxMARL's auto-reset restarts it.
     assert np.all(done_all.any(axis=1)) and np.array_equal(done, done_all)
+    assert np.array_equal(alive, ~done)  # the functional env's alive mask
     first = np.argmax(done_all, axis=1)
     assert np.all(step[np.arange(N_ENVS), first] == 0)  # the state returned with done is the new episode's
 
