@@ -155,7 +155,7 @@ def _time_ppo(vec, timesteps: int, n_steps: int) -> float:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor
 
-    model = PPO("MlpPolicy", VecMonitor(vec), n_steps=n_steps, batch_size=256, n_epochs=2, verbose=0, device="cpu", seed=0)
+    model = PPO("MlpPolicy", VecMonitor(vec), n_steps=n_steps, batch_size=256, n_epochs=2, verbose=0, device="cpu")  # no seed: SuperSuit's ConcatVecEnv has no seed()
     model.learn(total_timesteps=n_steps * vec.num_envs)  # compile, warm up
     t0 = time.perf_counter()
     model.learn(total_timesteps=timesteps, reset_num_timesteps=False)

@@ -8,7 +8,8 @@ lengths are logged through ``VecMonitor``.
     python policies/train_sb3.py --timesteps 200000            # goto_v1, wrench mode
     python policies/train_sb3.py --scenario rendezvous_v1 --envs 64
 
-Needs ``stable-baselines3``, ``supersuit`` and ``torch`` (CPU is plenty).
+Needs ``stable-baselines3``, ``supersuit`` and ``torch`` (CPU is plenty;
+importing this script imports stable-baselines3, through the vector env).
 Writes the actor in the same ``.npz`` format as ``policies/train_ippo.py``
 (SB3's ``MlpPolicy`` is tanh 64-64 like ours), so it loads as the
 ``trained`` policy; ``--save-zip`` also keeps SB3's own ``.zip``.
@@ -21,6 +22,7 @@ import argparse
 import sys
 from pathlib import Path
 from formation.env import FormationEnv, ippo, make_config, parallel_env
+from formation.env.sb3_vec import FormationVecEnv
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -40,8 +42,6 @@ def make_vec_env(scenario: str, action_mode: str, n_envs: int):
 
 def make_batched_vec_env(scenario: str, action_mode: str, n_envs: int, seed: int = 0):
     """The batched vector env: ``n_envs`` environments x agents, one jitted call per step."""
-    from formation.env.sb3_vec import FormationVecEnv
-
     return FormationVecEnv(scenario, n_envs, seed=seed, action_mode=action_mode)
 
 

@@ -27,6 +27,7 @@ EXPECTED = {
     "initial_trial_v1": "succeed",
     "open_loop_ramp_v1": "succeed",
     "rendezvous_v1": "succeed",
+    "rendezvous_attrition_v1": "succeed",  # s4 grounds and leaves (agent_failure = "leave"); the others gather
     "docking_v1": "succeed",
     "formation_v1": "succeed",
     "chained_v1": "succeed",
