@@ -24,6 +24,11 @@ changes at ``g' = -nu + w_c r_c perp(u(a_c)) - w_t r_t perp(n)`` and the desired
 heading loop damps the rate relative to the target (reference rate ``w_t``), so
 a spinning port leaves no steady heading lag (the stateless loop left
 ``2 zeta w_t / omega``: 0.1 rad at 3 deg/s, the whole heading corridor).
+With ``integral_rate_1_s > 0`` the velocity loop is PI: a steady unknown force
+``F`` (a stuck-open valve 3 % stronger than the allocator believes: 0.02 N)
+otherwise leaves a speed error ``F / (m k_velocity)`` (6 mm/s) and, through
+the lateral loop, a lateral offset of ``F / (m k_velocity k_lateral)`` (1 cm),
+wider than the 8 mm corridor at the port: the chaser waits outside it.
 """
 
 from __future__ import annotations
@@ -74,11 +79,19 @@ def _docking(gains, obs, ctx, extra, est):
     w_t = ff * (w_c + est.rel_x[jnp.clip(ctx.partner, 0, None), 2, 1])
     gdot_des = v_ax * n + v_lat * n_perp + w_t * _perp(gap)
     gdot = -nu + ff * (w_c * r_port * _perp(_u(ctx.port_angle_rad)) - w_t * r_port * _perp(n))
-    a = gains["k_velocity"] * (gdot_des - gdot)
+    # PI velocity loop: the integral of the gap-rate error (own body axes, where a
+    # stuck or mis-scaled valve pushes) cancels a steady unknown force; it runs
+    # while the partner is seen and the phase is active, clipped (anti-windup).
+    e_v = gdot_des - gdot
+    lam = gains["integral_rate_1_s"]
+    lim = gains["max_integral_accel_m_s2"] / jnp.maximum(gains["k_velocity"] * lam, 1e-12)
+    run = ctx.active & seen & (lam > 0)
+    integ = extra.at[:2].set(jnp.where(run, jnp.clip(extra[:2] + gains["control_dt_s"] * e_v, -lim, lim), extra[:2]))
+    a = gains["k_velocity"] * (e_v + lam * integ[:2])
     force = clip_norm(gains["mass_kg"] * a, gains["max_force_n"])
     torque = attitude_torque(gains, e_head, w_c, 0.0, w_t, 0.0, gains["heading_omega_rad_s"], 1.0, gains["max_yaw_rate_rad_s"])
     wrench = saturate_wrench(gains, force, torque)
-    return jnp.where(ctx.active & seen, wrench, 0.0), extra
+    return jnp.where(ctx.active & seen, wrench, 0.0), integ
 
 
 docking_init, docking_step, docking_act = estimator.stateful(_docking)
@@ -101,6 +114,8 @@ DOCKING_APPROACH = Policy(
         "heading_omega_rad_s": Gain(1.0, "heading natural frequency (critically damped), rad/s", lo=0.0, lo_open=True),
         "max_yaw_rate_rad_s": Gain(0.3, "largest yaw rate on the way, rad/s", lo=0.0, lo_open=True),
         "port_radius_m": Gain(PAPER_DIAMETER_M / 2, "distance of the ports from the centres (the disc rim), m", lo=0.0, lo_open=True),
+        "integral_rate_1_s": Gain(0.0, "integral gain of the velocity loop over k_velocity, 1/s (PI: a = k_velocity (e + this int e dt)); 0: off", lo=0.0),
+        "max_integral_accel_m_s2": Gain(0.02, "largest acceleration of the integral term, m/s^2 (0.09 N: 13 % of a valve's 0.7 N)", lo=0.0),
         "feedforward_rate": Gain(1.0, "1: track the port's rotation (target rate feedforward, rate damped relative to the target); 0: the absolute-rate loop", lo=0.0, hi=1.0),
         # Off by default: on the filtered observation docking_v1 drops from
         # 100 % to 90 % (hard docks, 200 runs); the filter still runs for the

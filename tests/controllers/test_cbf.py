@@ -176,3 +176,15 @@ def test_head_on_slightly_offset_passes_and_arrives():
     d_on, x = _fly_head_on("pose_pd", seconds=120.0, lateral_m=0.02, cbf=1.0)
     assert d_on >= DEFAULT_DISTANCE_M - SEPARATION_TOL_M
     np.testing.assert_allclose(x[0, :2], [3.0, 2.0], atol=0.05)
+
+
+def test_safe_force_stays_within_the_force_limit():
+    """The projection seeks the safe force among those the controller may ask (the disc)."""
+    g = _gains("consensus_rendezvous", cbf=1.0)
+    rho = np.array([[0.5, 0.05], [0.45, 0.45]])
+    nu = np.array([[-0.12, 0.0], [-0.05, -0.08]])
+    wrench = jnp.asarray([0.8, 0.0, 0.0])
+    out = cbf.filter_wrench(g, _obs([1.0, 1.0, 0.0], [0, 0, 0], rho, nu, [1, 2], jnp.asarray([True, True])), wrench)
+    assert np.linalg.norm(out[:2]) <= float(g["max_force_n"]) * (1 + 1e-6)
+    n, c = (np.asarray(x) for x in cbf.constraints(g, jnp.asarray(rho), jnp.asarray(nu), jnp.asarray([True, True])))
+    assert np.all(n @ (np.asarray(out[:2]) / MASS_KG) >= c - PROJECTION_TOL)  # reachable here: both hold
