@@ -52,7 +52,7 @@ from formation.params import PAPER_DIAMETER_M
 #: Dykstra passes over the neighbour constraints (one is exact for one
 #: neighbour; with several, each pass moves the force closer to the nearest
 #: point of their intersection).
-SWEEPS = 4
+SWEEPS = 12
 
 #: The default safety distance, centre to centre, m: two discs of the paper's
 #: 350 mm diameter touch at 0.35 m; 10 cm of margin for 2-5 cm sensing noise.

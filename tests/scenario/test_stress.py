@@ -31,10 +31,10 @@ EXPECT = {
     "docking_spin_v1": (True, {Failure.TIMEOUT, Failure.HARD_DOCK}),
     "docking_noise_v1": (False, {Failure.TIMEOUT, Failure.HARD_DOCK}),
     "docking_stuck_closed_v1": (True, {Failure.TIMEOUT, Failure.HARD_DOCK}),
-    "docking_stuck_open_v1": (False, {Failure.TIMEOUT, Failure.HARD_DOCK, Failure.GROUNDED}),
+    "docking_stuck_open_v1": (True, {Failure.TIMEOUT, Failure.HARD_DOCK, Failure.GROUNDED}),
     "formation_tilt_v1": (True, {Failure.TIMEOUT}),
-    "formation_dropout_v1": (False, {Failure.TIMEOUT}),
-    "formation_tilt_dropout_v1": (False, {Failure.TIMEOUT}),
+    "formation_dropout_v1": (True, {Failure.TIMEOUT}),
+    "formation_tilt_dropout_v1": (True, {Failure.TIMEOUT}),
     "rendezvous_eight_v1": (True, {Failure.TIMEOUT}),
 }
 
