@@ -46,12 +46,14 @@ def run(args: argparse.Namespace) -> int:
         cells = [_fmt(out["phase_start_s"][p]), _fmt(out["phase_end_s"][p]), _fmt(out["phase_time_s"][p])]
         print(f"{ph.name:<16} {ph.task:<12} {outcome:<22} {cells[0]:>8} {cells[1]:>8} {cells[2]:>8}")
     print()
-    print(f"{'agent':<12} {'p0 bar':>8} {'p bar':>8} {'air kg':>8} {'collisions':>10} {'edge hits':>9}  state")
+    # contacts: contact events (touches begun); collisions and edge hits: impulses (docs/world.md).
+    print(f"{'agent':<12} {'p0 bar':>8} {'p bar':>8} {'air kg':>8} {'contacts':>8} {'collisions':>10} {'edge hits':>9}  state")
     for i, name in enumerate(scenario.agent_names):
         state = "grounded" if out["grounded"][i] else ("lost" if out["lost"][i] else "flying")
         print(
             f"{name:<12} {float(out['initial_pressure_bar'][i]):8.1f} {float(out['final_pressure_bar'][i]):8.1f} "
-            f"{float(out['air_used_kg'][i]):8.4f} {int(out['collision_count'][i]):10d} {int(out['edge_hit_count'][i]):9d}  {state}"
+            f"{float(out['air_used_kg'][i]):8.4f} {int(out['contact_event_count'][i]):8d} "
+            f"{int(out['collision_count'][i]):10d} {int(out['edge_hit_count'][i]):9d}  {state}"
         )
     if args.dispersion:
 
