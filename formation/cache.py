@@ -131,12 +131,16 @@ def exported_jit(fn: Callable, name: str, static: str, arg_specs: Callable[[], t
 
     Returns:
         A jitted callable of ``fn``'s signature. Without a cache directory
-        (``FORMATION_CACHE_DIR=off``) it is ``jax.jit(fn)``.
+        (``FORMATION_CACHE_DIR=off``), or for a ``static`` holding an object's
+        address (``<... at 0x...>``), it is ``jax.jit(fn)``.
     """
     import jax
 
     directory = enable_compilation_cache()
-    if directory is None:
+    if directory is None or " at 0x" in static:
+        # No cache, or a description with an object's address in it (a default
+        # repr): it would differ in every process, so a stored program would never
+        # be found again.
         return jax.jit(fn)
     path = directory / EXPORTED_SUBDIR / f"{name}-{program_key(name, static)}.jaxexport"
     if path.is_file():

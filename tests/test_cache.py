@@ -105,6 +105,12 @@ def test_without_cache_dir_it_is_plain_jit(monkeypatch):
     _check_equal(cache.exported_jit(_loop, "loop", "config-a", lambda: pytest.fail("exported without a cache")))
 
 
+def test_description_with_an_address_is_not_stored(export_dir):
+    static = f"config {object()!r}"  # '<object object at 0x...>': new in every process
+    _check_equal(cache.exported_jit(_loop, "loop", static, lambda: pytest.fail("exported an unrepeatable key")))
+    assert not export_dir.exists()
+
+
 def test_program_key_depends_on_name_and_static():
     assert cache.program_key("f", "a") != cache.program_key("f", "b")
     assert cache.program_key("f", "a") != cache.program_key("g", "a")
