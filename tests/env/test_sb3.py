@@ -16,7 +16,7 @@ pytestmark = pytest.mark.skipif(
 )
 
 
-@pytest.mark.parametrize("vec", ["formation", "supersuit"])
+@pytest.mark.parametrize("vec", ["formation", pytest.param("supersuit", marks=pytest.mark.slow)])  # the old path: slow tier
 def test_sb3_smoke(tmp_path, capsys, vec):
     sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
     from policies.train_sb3 import main
