@@ -64,3 +64,20 @@ def test_batch_cond_is_exact_under_vmap_and_differentiable():
     np.testing.assert_array_equal(flag, [True, True])
     grad = jax.vmap(jax.grad(lambda x, c: jnp.sum(f(x, c)[0])))(x, c)
     np.testing.assert_allclose(grad, [[2.0, 2.0], [1.0, 1.0]])
+
+
+@pytest.mark.parametrize("size_m", [12.0, 2.0], ids=["sweep", "packed"])
+def test_latch_groups_exchange_no_impulses_in_the_sweep(size_m):
+    # Every disc latched to its neighbour in index order (pairs 2k, 2k+1 one
+    # group): the sweep and all pairs agree with the groups, and no pair of
+    # one group is hit.
+    xy, consts = _table(1, size_m)
+    group = jnp.asarray(np.arange(A) // 2, jnp.int32)
+    want = disc_contacts_xy(*xy, *consts, group)
+    got_xy, got_hit = jax.jit(broadphase.contacts, static_argnums=0)(1, xy, (*consts, group))
+    np.testing.assert_allclose(np.stack(got_xy), np.stack(want[:4]), atol=AGREE_ATOL)
+    np.testing.assert_array_equal(got_hit, want[4])
+    same = np.asarray(group)[:, None] == np.asarray(group)[None, :]
+    assert not np.asarray(got_hit)[same].any()
+    free = disc_contacts_xy(*xy, *consts)[4]
+    assert np.asarray(free)[same & ~np.eye(A, dtype=bool)].any() or size_m == 12.0  # packed: groups did touch
