@@ -11,8 +11,8 @@ reused: delete it to fly again); the figures go to ``docs/figures/``:
 * ``stress_success_vs_spin.png``: ``docking_spin_v1`` against the target's spin
   rate, with and without the port's rate feedforward (``feedforward_rate = 0``);
 * ``stress_success_vs_noise.png``: ``formation_dropout_v1`` (60 % dropout)
-  against the neighbour position noise, dispersed 0-5 cm, as the file flies it
-  and with the default formation gains (relative loop 0.15, anchor 0.05).
+  against the neighbour position noise, dispersed 0-5 cm (the velocity noise
+  stays at the file's 5 cm/s), as the file flies it.
 
     python docs/scripts/stress_figures.py --results /tmp/stress-results
 
@@ -48,10 +48,7 @@ FIGURES_SPEC = {
     ),
     "stress_success_vs_noise.png": (
         "formation_dropout_v1", "sensing.neighbour_position_std_m", "neighbour position noise std, cm", 100.0,
-        [("file's gains", "noise", ["sensing.neighbour_position_std_m=uniform(0.0,0.05)"]),
-         ("default gains", "noise_default", ["sensing.neighbour_position_std_m=uniform(0.0,0.05)",
-                                              "agents.*.controller.gains.k_relative=0.15",
-                                              "agents.*.controller.gains.k_anchor=0.05"])],
+        [("file's gains", "noise", ["sensing.neighbour_position_std_m=uniform(0.0,0.05)"])],
     ),
 }
 

@@ -37,6 +37,10 @@ EXPECT = {
     "formation_tilt_dropout_v1": (True, {Failure.TIMEOUT}),
     "rendezvous_eight_v1": (True, {Failure.TIMEOUT}),
 }
+#: Of RUNS runs of the eight-slider rendezvous (CBF filter on), the most that
+#: may have a slider-slider contact (the 200-run count is in docs/scenarios.md;
+#: without the filter every run has several).
+MAX_RUNS_WITH_CONTACT = 1
 
 
 def test_every_stress_file_is_listed():
@@ -54,3 +58,6 @@ def test_stress_scenario_flies(name):
         assert ok.sum() >= MIN_OF_FEW, f"{name}: {ok.sum()} of {RUNS}"
     codes = {Failure(int(c)) for c in np.unique(out["phase_failure"][~ok]) if c}
     assert codes <= reasons, f"{name}: failures {codes - reasons} not explained in docs/scenarios.md"
+    if name == "rendezvous_eight_v1":
+        touched = out["pair_contact_events"].sum(axis=(1, 2)) > 0
+        assert touched.sum() <= MAX_RUNS_WITH_CONTACT, f"{name}: contact in {touched.sum()} of {RUNS} runs"
