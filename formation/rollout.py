@@ -57,7 +57,7 @@ With ``record=True`` also (per control step, after the step):
 ``traj/command`` (T, A, 3) wrench or (T, A) motion, ``traj/phase`` (T,) int32
 (the phase active during the step; P once the run has ended),
 ``traj/done`` (T,) bool, ``traj/reward`` (T, A), ``traj/collided_with`` (T, A, A),
-``traj/pair_contact_events`` (T, A, A) (touches begun in the step),
+``traj/pair_contact_events`` (T, A, A) (touches begun in the step, a dock's capture left out),
 ``traj/impact_speed_m_s`` (T, A, A) (their approach speed, 0 if none),
 ``traj/latch_root`` (T, A) int32 (docking latches: the agent each is welded to, -1 none),
 ``traj/edge_hit`` (T, A), ``traj/grounded`` (T, A), ``traj/lost`` (T, A),
@@ -149,7 +149,8 @@ def rollout(scenario: Scenario, key: Key, *, record: bool = False, dtype=jnp.flo
             "done": verdict.finished,
             "reward": verdict.reward,
             "collided_with": ev.collided_with,
-            "pair_contact_events": ev.pair_contact_events,
+            # From the world's counts: a dock's capture is left out (pipeline.advance).
+            "pair_contact_events": ws2.pair_contact_events - ws.pair_contact_events,
             "impact_speed_m_s": ev.impact_speed_m_s,
             "latch_root": ws2.latch_root,
             "edge_hit": ev.edge_hit,

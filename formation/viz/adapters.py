@@ -121,7 +121,8 @@ def events_from_steps(
             agent's rim (``radius_m``).
         latch_root: ``(K, A)`` int, the world's docking latches after each
             step: a ``latch`` event (and marker, between the two centres) when
-            an agent is welded to another.
+            an agent is welded to another (labelled with the capture's impact
+            speed where it touched).
 
     Returns:
         Events, time-ordered.
@@ -138,7 +139,9 @@ def events_from_steps(
             if states_after is not None:
                 s = np.asarray(states_after, np.float64)[k]
                 where = tuple(float(v) for v in 0.5 * (s[i, :2] + s[j, :2]))
-            out.append(Event(float(t[k]), "latch", f"{names[i]} latched to {names[j]}: one rigid body", "INFO", where, "latched"))
+            speed = 0.0 if impact_speed_m_s is None else float(np.asarray(impact_speed_m_s)[k, i, j])
+            label = f"latched at {speed:.3f} m/s" if speed > 0 else "latched"  # the capture's impact, if it touched
+            out.append(Event(float(t[k]), "latch", f"{names[i]} {label} to {names[j]}: one rigid body", "INFO", where, label))
     if contact_events is not None:
         ce = np.asarray(contact_events)
         speed = np.zeros(ce.shape) if impact_speed_m_s is None else np.asarray(impact_speed_m_s, np.float64)

@@ -102,7 +102,7 @@ def test_latch_is_an_event_with_a_marker(tmp_path):
         t, ["a", "b"], contact_events=contact, impact_speed_m_s=speed, states_after=states, latch_root=root
     )
     latch = [e for e in items if e.kind == "latch"]
-    assert len(latch) == 1 and latch[0].time_s == 1.0 and latch[0].text.startswith("a latched to b")
+    assert len(latch) == 1 and latch[0].time_s == 1.0 and latch[0].text.startswith("a latched at 0.020 m/s to b")
     np.testing.assert_allclose(latch[0].position_m, (1.175, 0.0))
     touch = [e for e in items if e.kind == "contact"]
     assert len(touch) == 1 and touch[0].label == "0.020 m/s"
