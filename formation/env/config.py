@@ -27,10 +27,14 @@ class RewardConfig:
     ``r_i = task * task_reward_i + progress * (phi_i(t+1) - phi_i(t))
     + success_bonus * [phase succeeded] - failure_penalty * [phase failed]
     - agent_failure_penalty * [i grounded or lost this step]
-    - air_cost_per_g * air_used_g_i``
+    - air_cost_per_g * air_used_g_i - contact_cost * contacts_i
+    - edge_cost * edge_hits_i - impact_cost_per_m_s * impact_speed_i``
 
     with ``phi_i = -|p_i - p_ref_i|`` (m), the distance to the agent's
-    reference position of the current phase (zero for non-participants).
+    reference position of the current phase (zero for non-participants), and
+    the cost quantities of :func:`formation.env.costs.step_costs`. The cost
+    weights are priced against the task reward (about ``-error/tolerance``
+    per step) and the air budget; ``docs/env.md`` ("Rewards") gives the reasoning.
 
     Attributes:
         task: weight of the scenario task's own shaped reward (``TaskStep.reward``).
@@ -39,7 +43,16 @@ class RewardConfig:
         failure_penalty: taken from every agent at the step a phase fails.
         agent_failure_penalty: taken from an agent at the step it grounds or is lost.
         air_cost_per_g: cost of each gram of air the agent drew (bearings and
-            thrusters); one thruster fully open for a 0.5 s step uses about 0.76 g.
+            thrusters). A full-reach wrench for a 0.5 s step draws about
+            1.6 g and floating alone about 0.08 g (measured on rendezvous_v1,
+            ``docs/env.md``), so 0.5/g prices a full-on step at about a quarter
+            of a step of a typical task error, and 160 g of wasted air at more
+            than the whole classical return of rendezvous_v1.
+        contact_cost: per slider-slider contact impulse (the sweep's ``collisions``).
+        edge_cost: per bumper impulse (the sweep's ``edge_hits``).
+        impact_cost_per_m_s: per m/s of the step's hardest impact speed
+            (:mod:`formation.env.costs`); 10 makes a 0.1 m/s bump cost as much
+            as one contact impulse.
     """
 
     task: float = 1.0
@@ -47,7 +60,10 @@ class RewardConfig:
     success_bonus: float = 10.0
     failure_penalty: float = 5.0
     agent_failure_penalty: float = 5.0
-    air_cost_per_g: float = 0.05
+    air_cost_per_g: float = 0.5
+    contact_cost: float = 1.0
+    edge_cost: float = 1.0
+    impact_cost_per_m_s: float = 10.0
 
 
 @dataclasses.dataclass(frozen=True)

@@ -41,7 +41,7 @@ from formation import pipeline, world
 from formation.cache import enable_compilation_cache
 from formation.controllers import observe
 from formation.env import actions as act_mod
-from formation.env import bounds
+from formation.env import bounds, costs
 from formation.env.config import EnvConfig
 from formation.env.params import EnvParams, default_params, sample_run
 from formation.pytree import pytree_dataclass, where_tree
@@ -287,13 +287,14 @@ class FormationEnv:
         ref = state.ref_position_m
         progress = jnp.linalg.norm(p0 - ref, axis=-1) - jnp.linalg.norm(p1 - ref, axis=-1)
         shown = jnp.asarray(state.timeline.phase < len(self.scenario.phases))
+        cost = costs.step_costs(ws0, ws, events)  # air and contact, priced below (formation.env.costs)
         reward = (
             w.task * jnp.asarray(verdict.reward, dtype)
             + w.progress * jnp.where(shown, progress, 0.0)
             + w.success_bonus * verdict.succeeded.astype(dtype)
             - w.failure_penalty * verdict.failed.astype(dtype)
             - w.agent_failure_penalty * (events.newly_grounded | events.newly_lost).astype(dtype)
-            - w.air_cost_per_g * 1000.0 * events.air_used_kg
+            - costs.price(w, cost)
         )
         reward = jnp.where(state.done, 0.0, reward).astype(dtype)
         new_terminated = terminated & ~state.done
@@ -308,7 +309,7 @@ class FormationEnv:
             valve_fraction=jnp.asarray(events.valve_open_fraction, dtype),
             episode_return=state.episode_return + reward,
         )
-        info = self._info(new_state, events, verdict, saturated)
+        info = dict(self._info(new_state, events, verdict, saturated), **cost)
         return obs, new_state, reward, new_terminated, new_truncated, info
 
     def _info(self, state: EnvState, events, verdict, saturated) -> dict:
@@ -320,7 +321,8 @@ class FormationEnv:
         ``task_reward`` ``(A,)`` the phase's own shaped reward this step
         (before the weights of :class:`~formation.env.RewardConfig`),
         ``alive`` ``(A,)`` the agent is still in the episode (``~state.done``:
-        the static-shape form of PettingZoo's agent removal),
+        the static-shape form of PettingZoo's agent removal), the step's costs ``air_used_g``, ``contacts``, ``edge_hits``,
+        ``impact_speed_m_s`` ``(A,)`` (:mod:`formation.env.costs`),
         ``pressure_bar``-free (read the state for ground truth)."""
         fail = state.timeline.failure
         first_fail = jnp.max(fail)  # codes of a finished timeline: at most one non-zero
