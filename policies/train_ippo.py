@@ -1,62 +1,132 @@
-"""Train a shared-parameter IPPO actor on the functional env, in pure JAX.
+"""Train a shared-parameter actor on the functional env with pure-JAX IPPO or
+MAPPO, optionally warm-started by cloning the scenario's classical controllers.
 
-    python policies/train_ippo.py                       # goto_v1, wrench mode
-    python policies/train_ippo.py --scenario rendezvous_v1 --iterations 200 --out my.npz
+    python policies/train_ippo.py                                  # goto_v1, wrench mode, IPPO
+    python policies/train_ippo.py --scenario rendezvous_v1 --algo mappo --imitate 2 --iterations 300
+    python policies/train_ippo.py --scenario docking_v1 --reward contact_cost=2.0 --time-budget-s 900
 
 Writes the actor to ``policies/trained/<scenario>_<mode>.npz`` (loadable as
 the ``trained`` / ``trained_motion`` policy, ``path = "<that file>"``) and
-the learning curve, with the greedy and random policies' evaluation, beside it
-as ``<name>_history.npz``. See ``docs/env.md`` ("Training").
+the learning curve beside it as ``<name>_history.npz``: per iteration the
+return, success, air used (g), contact and bumper impulses and impact speed of
+the episodes that ended, and the greedy, random and classical (teacher)
+policies' evaluation. Every log line has the air and contact figures. See
+``docs/env.md`` ("Training").
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
+import time
 from pathlib import Path
-from formation.env import FormationEnv, ippo, make_config
+
+import jax
+import numpy as np
+
+from formation.env import FormationEnv, imitate, ippo, make_config
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+CRITICS = {"ippo": "local", "mappo": "central"}
+
+
+def _reward_options(pairs: list[str]) -> dict:
+    out = {}
+    for item in pairs:
+        name, _, value = item.partition("=")
+        if not value:
+            raise SystemExit(f"--reward wants NAME=VALUE, got {item!r}")
+        out[name] = float(value)
+    return out
+
+
+def _summary(name: str, rec: dict) -> str:
+    return (f"{name}: return {np.mean(rec['return']):9.2f}  success {100 * np.mean(rec['success']):5.1f} %  "
+            f"air {np.median(rec['air_used_g']):7.2f} g (median/agent)  contacts {np.mean(rec['contacts']):6.2f}  "
+            f"edge hits {np.mean(rec['edge_hits']):6.2f}")
+
 
 def main(argv=None) -> int:
-    import jax
-    import numpy as np
-
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="goto_v1")
     p.add_argument("--action-mode", default="wrench", choices=("wrench", "duty", "motion"))
+    p.add_argument("--algo", default="ippo", choices=tuple(CRITICS))
     p.add_argument("--iterations", type=int, default=ippo.PPOConfig.iterations)
     p.add_argument("--n-envs", type=int, default=ippo.PPOConfig.n_envs)
     p.add_argument("--n-steps", type=int, default=ippo.PPOConfig.n_steps)
     p.add_argument("--lr", type=float, default=ippo.PPOConfig.lr)
+    p.add_argument("--init-log-std", type=float, default=ippo.PPOConfig.init_log_std)
+    p.add_argument("--imitate", type=int, default=0, help="rounds of n_envs classical episodes to clone before PPO (0: none)")
+    p.add_argument("--bc-steps", type=int, default=3000)
+    p.add_argument("--reward", action="append", default=[], metavar="NAME=VALUE", help="a RewardConfig weight (repeatable)")
+    p.add_argument("--time-budget-s", type=float, default=None, help="stop PPO after this much wall time")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-episodes", type=int, default=64)
     p.add_argument("--out", default=None, help="output .npz (default policies/trained/<scenario>_<mode>.npz)")
     args = p.parse_args(argv)
 
-    env = FormationEnv(args.scenario, make_config(action_mode=args.action_mode))
-    cfg = ippo.PPOConfig(iterations=args.iterations, n_envs=args.n_envs, n_steps=args.n_steps, lr=args.lr, seed=args.seed)
+    env = FormationEnv(args.scenario, make_config(action_mode=args.action_mode, **_reward_options(args.reward)))
+    critic = CRITICS[args.algo]
+    cfg = ippo.PPOConfig(iterations=args.iterations, n_envs=args.n_envs, n_steps=args.n_steps, lr=args.lr,
+                         init_log_std=args.init_log_std, seed=args.seed)
+    t0 = time.perf_counter()
+    rollout, learn = ippo.make_trainer(env, cfg, critic)
+    runner = ippo.init_runner(env, cfg, critic)
+    extra: dict = {"trainer": f"pure-JAX {args.algo.upper()}", "reward": dataclasses.asdict(env.config.reward)}
+    classical = None
+    if args.imitate:
+        teacher = imitate.make_teacher(env, cfg.n_envs, cfg.gamma, cfg.reward_scale, critic)
+        parts = [teacher(jax.random.PRNGKey(20_000 + args.seed + r)) for r in range(args.imitate)]
+        data = {k: np.concatenate([np.asarray(d[k]) for d, _ in parts]) for k in parts[0][0]}
+        classical = {k: np.concatenate([np.asarray(r[k]) for _, r in parts]) for k in parts[0][1]}
+        print(_summary("classical (teacher)", classical), f"[{time.perf_counter() - t0:.0f} s]", flush=True)
+        params, losses = imitate.clone(runner["params"], data, steps=args.bc_steps, batch=1024, lr=1e-3,
+                                       key=jax.random.PRNGKey(args.seed))
+        losses = np.asarray(losses)
+        print(f"cloned: actor MSE {losses[0, 0]:.4f} -> {losses[-1, 0]:.4f}, value MSE {losses[0, 1]:.3f} -> {losses[-1, 1]:.3f} "
+              f"[{time.perf_counter() - t0:.0f} s]", flush=True)
+        runner["params"] = params
+        runner["opt"] = ippo.adam_init(params)
+        extra.update(imitation_rounds=args.imitate, bc_steps=args.bc_steps)
 
-    def log(i, m):
+    history: dict[str, list] = {}
+    t_train = time.perf_counter()
+    for i in range(cfg.iterations):
+        runner, traj, last_value = rollout(runner, ippo.EXPLORE)
+        runner, m = learn(runner, traj, last_value)
+        m = {k: float(v) for k, v in jax.device_get(m).items()}
+        m["env_steps"] = (i + 1) * cfg.n_envs * cfg.n_steps
+        m["wall_s"] = time.perf_counter() - t0
+        for k, v in m.items():
+            history.setdefault(k, []).append(v)
         if i % 10 == 0 or i == cfg.iterations - 1:
-            print(f"iter {i:4d}  steps {m['env_steps']:8.0f}  return {m['episode_return']:9.2f}  "
-                  f"reward/step {m['reward_per_step']:7.3f}  entropy {m['entropy']:6.3f}  {m['wall_s']:6.1f} s", flush=True)
+            print(f"iter {i:4d}  steps {m['env_steps']:8.0f}  return {m['episode_return']:9.2f}  success {m['success']:5.2f}  "
+                  f"air {m['air_used_g']:7.2f} g  contacts {m['contacts']:6.2f}  edge hits {m['edge_hits']:6.2f}  "
+                  f"impact {m['impact_speed_m_s']:5.3f} m/s  entropy {m['entropy']:6.3f}  {m['wall_s']:6.1f} s", flush=True)
+        if args.time_budget_s is not None and time.perf_counter() - t_train > args.time_budget_s:
+            print(f"time budget reached after {i + 1} iterations", flush=True)
+            break
+    params = runner["params"]
 
-    params, hist = ippo.train(env, cfg, log=log)
-    evaluate = ippo.make_evaluator(env, n_episodes=args.eval_episodes)
-    key = jax.random.PRNGKey(10_000 + args.seed)
-    trained = np.asarray(evaluate(params["actor"], False, key))
-    random = np.asarray(evaluate(params["actor"], True, key))
-    print(f"evaluation over {args.eval_episodes} episodes: trained {trained.mean():.2f} +- {trained.std():.2f}, "
-          f"random {random.mean():.2f} +- {random.std():.2f}")
+    ev = dict(n_episodes=args.eval_episodes, critic=critic, rollout=rollout)
+    greedy = ippo.evaluate(env, cfg, params, mode=ippo.GREEDY, **ev)
+    rand = ippo.evaluate(env, cfg, params, mode=ippo.RANDOM, **ev)
+    print(_summary("trained (greedy)", greedy))
+    print(_summary("random", rand))
 
     out = Path(args.out) if args.out else ROOT / "policies" / "trained" / f"{args.scenario}_{args.action_mode}.npz"
     out.parent.mkdir(parents=True, exist_ok=True)
-    ippo.save(out, params, env, cfg, extra={"eval_trained_return": float(trained.mean()), "eval_random_return": float(random.mean())})
-    np.savez(out.with_name(out.stem + "_history.npz"), eval_trained=trained, eval_random=random, **hist)
+    extra.update(eval_trained_return=float(np.mean(greedy["return"])), eval_random_return=float(np.mean(rand["return"])))
+    ippo.save(out, params, env, cfg, extra=extra)
+    saved = {f"eval_trained_{k}": v for k, v in greedy.items()} | {f"eval_random_{k}": v for k, v in rand.items()}
+    if classical is not None:
+        saved |= {f"eval_classical_{k}": v for k, v in classical.items()}
+    np.savez(out.with_name(out.stem + "_history.npz"), eval_trained=greedy["return"], eval_random=rand["return"], **saved,
+             **{k: np.asarray(v) for k, v in history.items()})
     print(f"wrote {out}")
     return 0
 

@@ -55,8 +55,37 @@ def export_actor(model) -> list[dict]:
     return [{"w": np.asarray(l.weight.detach().cpu().numpy().T, np.float32), "b": np.asarray(l.bias.detach().cpu().numpy(), np.float32)} for l in layers]
 
 
+#: Per-agent step entries of the PettingZoo infos summed over each episode and
+#: logged (SB3's logger, ``rollout/<name>``) as the mean over finished episodes.
+LOGGED = {"air_used_g": ("air_used_kg", 1000.0), "contacts": ("contacts", 1.0), "edge_hits": ("edge_hits", 1.0)}
+
+
+def cost_logger():
+    """An SB3 callback that logs, per finished sub-environment episode (one agent
+    of one copy), its air used (g), contact impulses and bumper impulses."""
+    import numpy as np
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class CostLogger(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.sums = {k: np.zeros(self.training_env.num_envs) for k in LOGGED}
+
+        def _on_step(self) -> bool:
+            for j, info in enumerate(self.locals["infos"]):
+                for name, (key, scale) in LOGGED.items():
+                    self.sums[name][j] += scale * float(info.get(key, 0.0))
+            for j in np.flatnonzero(self.locals["dones"]):
+                for name in LOGGED:
+                    self.logger.record_mean(f"rollout/{name}", float(self.sums[name][j]))
+                    self.sums[name][j] = 0.0
+            return True
+
+    return CostLogger()
+
+
 def main(argv=None) -> int:
     from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="goto_v1")
@@ -93,7 +122,7 @@ def main(argv=None) -> int:
         verbose=args.verbose,
         device="cpu",
     )
-    model.learn(total_timesteps=args.timesteps)
+    model.learn(total_timesteps=args.timesteps, callback=cost_logger())
     vec.close()
     returns = [e["r"] for e in model.ep_info_buffer]
     if returns:

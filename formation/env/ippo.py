@@ -6,14 +6,22 @@ Promises:
   global-norm gradient clipping, hand-written Adam) on
   ``AutoReset(FormationEnv)`` ``vmap``-ed over ``n_envs`` environments. Every
   agent acts from its own observation with one shared actor and one shared
-  critic (IPPO; ``docs/env.md``). One iteration (rollout of ``n_steps`` +
-  ``epochs x minibatches`` updates) is a single jitted function, compiled once.
-* Continuous modes (``wrench``, ``duty``) use a diagonal Gaussian with a
-  state-independent log-std (actions clipped by the env); ``motion`` uses a
-  categorical over the seven directed motions.
-* Transitions of agents already done (terminated earlier in the episode) are
-  masked out of the loss. Truncation is treated as termination (no
-  bootstrap; episodes here are short).
+  critic (IPPO; ``docs/env.md``); ``critic="central"`` gives the critic the
+  global state instead (:mod:`formation.env.mappo`). The pieces are shared:
+  networks and Adam in :mod:`formation.env.ppo_nets`, the rollout and GAE in
+  :mod:`formation.env.ppo_rollout`, the loss and update in
+  :mod:`formation.env.ppo_update`.
+* An iteration is two jitted calls, each compiled once: the rollout
+  (``n_steps`` env steps in a ``lax.scan``) and the update (``epochs x
+  minibatches`` Adam steps). The rollout is also the evaluator
+  (:func:`evaluate`: greedy and random policies), and the first runner is
+  built from shapes (no reset is compiled apart), so a training compiles the
+  env step once.
+* Transitions of agents already done are masked out of the loss. Truncation
+  is treated as termination (no bootstrap).
+* Every iteration logs the mean return, success, length, air used (g),
+  contact impulses, bumper impulses and impact speed of the episodes that
+  ended in it (per agent; :mod:`formation.env.costs`).
 * :func:`save` / :func:`load` write and read the actor as ``.npz`` (weights
   plus metadata: action mode, observation size, the scenario's table size and
   wrench reach; :mod:`formation.controllers.weights`), which
@@ -24,7 +32,6 @@ Promises:
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from typing import Callable
 
@@ -33,9 +40,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from formation.controllers import weights
-from formation.env.actions import N_MOTIONS, wrench_reach
-from formation.env.functional import AutoReset, FormationEnv
+from formation.env.actions import wrench_reach
+from formation.env.functional import FormationEnv
+from formation.env.ppo_nets import adam_init, greedy_action, init_params
+from formation.env.ppo_rollout import EPISODE_KEYS, EXPLORE, GREEDY, RANDOM, blank_runner, critic_size, make_rollout
+from formation.env.ppo_update import make_learn
 from formation.params import paper_thrusters
+
+__all__ = ["EXPLORE", "GREEDY", "RANDOM", "PPOConfig", "evaluate", "greedy_action", "init_runner", "load",
+           "make_iteration", "make_trainer", "save", "train"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,234 +92,56 @@ class PPOConfig:
     seed: int = 0
 
 
-# --- a small MLP ----------------------------------------------------------------
-
-
-def mlp_init(key, sizes: tuple[int, ...], last_scale: float = 1.0) -> list[dict]:
-    """Layers ``[{"w": (in, out), "b": (out,)}]`` with scaled-normal weights."""
-    layers = []
-    keys = jax.random.split(key, len(sizes) - 1)
-    for i, (k, n_in, n_out) in enumerate(zip(keys, sizes[:-1], sizes[1:])):
-        scale = last_scale if i == len(sizes) - 2 else 1.0
-        w = (jax.random.normal(k, (n_in, n_out), jnp.float32) * float(scale / np.sqrt(n_in))).astype(jnp.float32)
-        layers.append({"w": w, "b": jnp.zeros((n_out,), jnp.float32)})
-    return layers
-
-
-def mlp_apply(layers: list[dict], x):
-    """tanh hidden layers, linear output."""
-    for layer in layers[:-1]:
-        x = jnp.tanh(x @ layer["w"] + layer["b"])
-    return x @ layers[-1]["w"] + layers[-1]["b"]
-
-
-def init_params(key, obs_size: int, action_mode: str, act_dim: int, cfg: PPOConfig) -> dict:
-    """Actor, critic and (continuous modes) log-std."""
-    ka, kc = jax.random.split(key)
-    out = N_MOTIONS if action_mode == "motion" else act_dim
-    params = {
-        "actor": mlp_init(ka, (obs_size, *cfg.hidden, out), last_scale=0.01),
-        "critic": mlp_init(kc, (obs_size, *cfg.hidden, 1), last_scale=1.0),
-    }
-    if action_mode != "motion":
-        params["log_std"] = jnp.full((act_dim,), cfg.init_log_std, jnp.float32)
-    return params
-
-
-# --- distributions ----------------------------------------------------------------
-
-
-def _logp_entropy(params, obs, actions, discrete: bool):
-    out = mlp_apply(params["actor"], obs)
-    if discrete:
-        logp_all = jax.nn.log_softmax(out)
-        logp = jnp.take_along_axis(logp_all, actions[..., None].astype(jnp.int32), axis=-1)[..., 0]
-        ent = -jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1)
-        return logp, ent
-    log_std = params["log_std"]
-    z = (actions - out) / jnp.exp(log_std)
-    logp = jnp.sum(-0.5 * z * z - log_std - 0.5 * math.log(2 * math.pi), axis=-1)
-    ent = jnp.sum(log_std + 0.5 * math.log(2 * math.pi * math.e)) * jnp.ones(out.shape[:-1], out.dtype)
-    return logp, ent
-
-
-def sample_action(params, obs, key, discrete: bool):
-    """Sample actions and their log-probabilities for a batch of observations."""
-    out = mlp_apply(params["actor"], obs)
-    if discrete:
-        a = jax.random.categorical(key, out)
-    else:
-        a = out + jnp.exp(params["log_std"]) * jax.random.normal(key, out.shape)
-    logp, _ = _logp_entropy(params, obs, a, discrete)
-    return a, logp
-
-
-def greedy_action(actor: list[dict], obs, discrete: bool):
-    """The deterministic action: the Gaussian's mean (clipped) or the argmax."""
-    out = mlp_apply(actor, obs)
-    return jnp.argmax(out, axis=-1) if discrete else jnp.clip(out, -1.0, 1.0)
-
-
-# --- Adam -----------------------------------------------------------------------------
-
-
-def adam_init(params):
-    zeros = jax.tree.map(jnp.zeros_like, params)
-    return {"m": zeros, "v": zeros, "t": jnp.zeros((), jnp.int32)}
-
-
-def adam_update(grads, opt, params, lr, b1=0.9, b2=0.999, eps=1e-8):
-    t = opt["t"] + 1
-    m = jax.tree.map(lambda m, g: b1 * m + (1 - b1) * g, opt["m"], grads)
-    v = jax.tree.map(lambda v, g: b2 * v + (1 - b2) * g * g, opt["v"], grads)
-    tf = t.astype(jnp.float32)  # a weak float ** int32 would be float64 under x64
-    c1, c2 = 1 - jnp.float32(b1) ** tf, 1 - jnp.float32(b2) ** tf
-    mhat = jax.tree.map(lambda m: m / c1, m)
-    vhat = jax.tree.map(lambda v: v / c2, v)
-    params = jax.tree.map(lambda p, m, v: p - lr * m / (jnp.sqrt(v) + eps), params, mhat, vhat)
-    return params, {"m": m, "v": v, "t": t}
-
-
-def clip_by_global_norm(grads, max_norm):
-    norm = jnp.sqrt(sum(jnp.sum(g * g) for g in jax.tree.leaves(grads)))
-    scale = jnp.minimum(1.0, max_norm / (norm + 1e-8))
-    return jax.tree.map(lambda g: g * scale, grads)
-
-
 # --- training --------------------------------------------------------------------------
 
-#: ``fold_in`` tag of the key that redraws the next episodes' starts each iteration.
-RESAMPLE_TAG = 0x5EED
+#: Which critic each trainer uses (:func:`formation.env.ppo_rollout.critic_input`).
+CRITIC = "local"
 
 
-def make_iteration(env: FormationEnv, cfg: PPOConfig) -> Callable:
-    """The jitted ``iteration(runner) -> (runner, metrics)`` of PPO on ``env``."""
-    venv = AutoReset(env)
-    discrete = env.config.action_mode == "motion"
-    b, t_len, a = cfg.n_envs, cfg.n_steps, env.n_agents
-    step_v = jax.vmap(venv.step)
+def init_runner(env: FormationEnv, cfg: PPOConfig, critic: str = CRITIC) -> dict:
+    """Fresh parameters, optimizer and a blank runner (every environment done:
+    the first rollout starts them; nothing is compiled here)."""
+    key = jax.random.PRNGKey(cfg.seed)
+    k_params, key = jax.random.split(key)
+    act_dim = int(np.prod(env.action_shape)) or 1
+    params = init_params(k_params, env.obs_size, critic_size(env, critic), env.config.action_mode, act_dim, cfg.hidden, cfg.init_log_std)
+    return blank_runner(env, params, adam_init(params), cfg.n_envs, key)
 
-    def rollout(runner):
-        def body(carry, _):
-            params, obs, state, key, ep_ret_sum, ep_count = carry
-            key, k_act, k_env = jax.random.split(key, 3)
-            flat_obs = obs.reshape(b * a, -1)
-            act, logp = sample_action(params, flat_obs, k_act, discrete)
-            value = mlp_apply(params["critic"], flat_obs)[:, 0]
-            valid = ~state.done.reshape(b * a)
-            env_act = act.reshape((b, a) + act.shape[1:])
-            obs2, state2, rew, term, trunc, info = step_v(jax.random.split(k_env, b), state, env_act)
-            done = (term | trunc).reshape(b * a)
-            finished = info["episode_done"]
-            ep_ret = jnp.mean(info["episode_return"], axis=-1)
-            ep_ret_sum = ep_ret_sum + jnp.sum(jnp.where(finished, ep_ret, 0.0))
-            ep_count = ep_count + jnp.sum(finished, dtype=jnp.int32)
-            tr = dict(obs=flat_obs, act=act, logp=logp, value=value, rew=rew.reshape(b * a) * cfg.reward_scale, done=done, valid=valid)
-            return (params, obs2, state2, key, ep_ret_sum, ep_count), tr
 
-        params, obs, state, key = runner["params"], runner["obs"], runner["state"], runner["key"]
-        # A new start per environment for the episodes that begin in this
-        # iteration (a key folded from the runner's, which stays as it was).
-        k_next = jax.random.fold_in(key, RESAMPLE_TAG)
-        state = jax.vmap(venv.resample)(jax.random.split(k_next, b), state)
-        init = (params, obs, state, key, jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32))
-        (params, obs, state, key, ret_sum, count), traj = jax.lax.scan(body, init, None, length=t_len)
-        last_value = mlp_apply(params["critic"], obs.reshape(b * a, -1))[:, 0]
-        # An agent done before the last step has its later transitions masked;
-        # the bootstrap value is cut by `done`.
-        return dict(runner, obs=obs, state=state, key=key), traj, last_value, ret_sum, count
+def make_trainer(env: FormationEnv, cfg: PPOConfig, critic: str = CRITIC) -> tuple[Callable, Callable]:
+    """``(rollout, learn)``: the two jitted halves of an iteration
+    (:func:`formation.env.ppo_rollout.make_rollout`, :func:`formation.env.ppo_update.make_learn`)."""
+    rollout = make_rollout(env, cfg.n_envs, cfg.n_steps, cfg.reward_scale, critic)
+    return rollout, make_learn(cfg, env.config.action_mode == "motion")
 
-    def gae(traj, last_value):
-        def body(carry, x):
-            next_value, next_adv = carry
-            nonterminal = 1.0 - x["done"].astype(jnp.float32)
-            delta = x["rew"] + cfg.gamma * next_value * nonterminal - x["value"]
-            adv = delta + cfg.gamma * cfg.gae_lambda * nonterminal * next_adv
-            return (x["value"], adv), adv
 
-        _, adv = jax.lax.scan(body, (last_value, jnp.zeros_like(last_value)), traj, reverse=True)
-        return adv, adv + traj["value"]
-
-    def loss_fn(params, mb):
-        logp, ent = _logp_entropy(params, mb["obs"], mb["act"], discrete)
-        ratio = jnp.exp(logp - mb["logp"])
-        w = mb["valid"].astype(jnp.float32)
-        n = jnp.maximum(jnp.sum(w), 1.0)
-        adv = mb["adv"]
-        mean = jnp.sum(w * adv) / n
-        std = jnp.sqrt(jnp.sum(w * (adv - mean) ** 2) / n) + 1e-8
-        adv = (adv - mean) / std
-        pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip) * adv)
-        value = mlp_apply(params["critic"], mb["obs"])[:, 0]
-        vf = 0.5 * (value - mb["ret"]) ** 2
-        loss = jnp.sum(w * (pg + cfg.vf_coef * vf - cfg.ent_coef * ent)) / n
-        return loss, (jnp.sum(w * pg) / n, jnp.sum(w * vf) / n, jnp.sum(w * ent) / n)
-
-    grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
-
-    def update(runner, traj, adv, ret):
-        n = t_len * b * a
-        data = {k: v.reshape((n,) + v.shape[2:]) for k, v in traj.items()}
-        data["adv"] = adv.reshape(n)
-        data["ret"] = ret.reshape(n)
-        mb_size = n // cfg.minibatches
-
-        def epoch(carry, key):
-            params, opt = carry
-            perm = jax.random.permutation(key, n)[: mb_size * cfg.minibatches].reshape(cfg.minibatches, mb_size)
-
-            def minibatch(carry, idx):
-                params, opt = carry
-                mb = jax.tree.map(lambda x: x[idx], data)
-                (loss, aux), grads = grad_fn(params, mb)
-                grads = clip_by_global_norm(grads, cfg.max_grad_norm)
-                params, opt = adam_update(grads, opt, params, cfg.lr)
-                return (params, opt), (loss, *aux)
-
-            return jax.lax.scan(minibatch, (params, opt), perm)
-
-        key, k_ep = jax.random.split(runner["key"])
-        (params, opt), losses = jax.lax.scan(epoch, (runner["params"], runner["opt"]), jax.random.split(k_ep, cfg.epochs))
-        return dict(runner, params=params, opt=opt, key=key), jax.tree.map(jnp.mean, losses)
+def make_iteration(env: FormationEnv, cfg: PPOConfig, critic: str = CRITIC) -> Callable:
+    """``iteration(runner) -> (runner, metrics)``: one rollout then one update."""
+    rollout, learn = make_trainer(env, cfg, critic)
 
     def iteration(runner):
-        runner, traj, last_value, ret_sum, count = rollout(runner)
-        adv, ret = gae(traj, last_value)
-        runner, (loss, pg, vf, ent) = update(runner, traj, adv, ret)
-        metrics = {
-            "episode_return": ret_sum / jnp.maximum(count, 1),
-            "episodes": count,
-            "reward_per_step": jnp.sum(traj["rew"] * traj["valid"]) / jnp.maximum(jnp.sum(traj["valid"]), 1) / cfg.reward_scale,
-            "loss": loss,
-            "value_loss": vf,
-            "entropy": ent,
-        }
-        return runner, metrics
+        runner, traj, last_value = rollout(runner, EXPLORE)
+        return learn(runner, traj, last_value)
 
-    return jax.jit(iteration)
+    return iteration
 
 
-def init_runner(env: FormationEnv, cfg: PPOConfig) -> dict:
-    key = jax.random.PRNGKey(cfg.seed)
-    k_params, k_env, key = jax.random.split(key, 3)
-    params = init_params(k_params, env.obs_size, env.config.action_mode, int(np.prod(env.action_shape)) or 1, cfg)
-    obs, state = jax.jit(jax.vmap(AutoReset(env).reset))(jax.random.split(k_env, cfg.n_envs))
-    return {"params": params, "opt": adam_init(params), "obs": obs, "state": state, "key": key}
-
-
-def train(env: FormationEnv, cfg: PPOConfig = PPOConfig(), *, log: Callable[[int, dict], None] | None = None):
+def train(env: FormationEnv, cfg: PPOConfig = PPOConfig(), *, log: Callable[[int, dict], None] | None = None,
+          critic: str = CRITIC, trainer=None):
     """Train; returns ``(params, history)`` with ``history`` a dict of per-iteration
-    NumPy arrays (``episode_return`` is the mean return of the episodes that
-    ended in the iteration, NaN if none; ``env_steps`` cumulative)."""
-    iteration = make_iteration(env, cfg)
-    runner = init_runner(env, cfg)
+    NumPy arrays: ``episode_return``, ``success``, ``length``, ``air_used_g``,
+    ``contacts``, ``edge_hits``, ``impact_speed_m_s`` (means over the episodes
+    that ended in the iteration, NaN if none; the cost ones per agent),
+    ``episodes``, the losses, ``env_steps`` (cumulative) and ``wall_s``.
+    ``trainer`` reuses the ``(rollout, learn)`` of :func:`make_trainer`."""
+    rollout, learn = trainer or make_trainer(env, cfg, critic)
+    runner = init_runner(env, cfg, critic)
     history: dict[str, list] = {}
     t0 = time.perf_counter()
     for i in range(cfg.iterations):
-        runner, m = iteration(runner)
+        runner, traj, last_value = rollout(runner, EXPLORE)
+        runner, m = learn(runner, traj, last_value)
         m = {k: float(v) for k, v in jax.device_get(m).items()}
-        if m["episodes"] == 0:
-            m["episode_return"] = float("nan")
         m["env_steps"] = (i + 1) * cfg.n_envs * cfg.n_steps
         m["wall_s"] = time.perf_counter() - t0
         for k, v in m.items():
@@ -316,44 +151,32 @@ def train(env: FormationEnv, cfg: PPOConfig = PPOConfig(), *, log: Callable[[int
     return runner["params"], {k: np.asarray(v) for k, v in history.items()}
 
 
-def make_evaluator(env: FormationEnv, *, n_episodes: int = 32) -> Callable:
-    """A jitted ``evaluate(actor, random, key) -> (n_episodes,)`` episode returns
-    (mean over agents) of the greedy ``actor`` or, where ``random`` is True,
-    of the uniformly random policy of the action space. One compile serves
-    both (the same ``key`` gives both the same episodes' dispersions).
-
-    Episodes run ``env.max_steps`` steps without auto-reset (a finished
-    episode earns nothing more).
-    """
-    a = env.n_agents
-    mode = env.config.action_mode
-    discrete = mode == "motion"
-
-    def random_action(key):
-        if discrete:
-            return jax.random.randint(key, (a,), 0, N_MOTIONS)
-        lo = -1.0 if mode == "wrench" else 0.0
-        return jax.random.uniform(key, (a,) + env.action_shape, minval=lo, maxval=1.0)
-
-    def episode(actor, random, key):
-        k0, key = jax.random.split(key)
-        obs, state = env.reset(k0)
-
-        def body(carry, k):
-            obs, state = carry
-            k_a, k_s = jax.random.split(k)
-            rand = random_action(k_a)
-            act = jnp.where(random, rand, greedy_action(actor, obs, discrete).astype(rand.dtype))
-            obs, state, *_ = env.step(k_s, state, act)
-            return (obs, state), None
-
-        (obs, state), _ = jax.lax.scan(body, (obs, state), jax.random.split(key, env.max_steps))
-        return jnp.mean(state.episode_return)
-
-    def evaluate(actor, random, key):
-        return jax.vmap(episode, in_axes=(None, None, 0))(actor, random, jax.random.split(key, n_episodes))
-
-    return jax.jit(evaluate)
+def evaluate(env: FormationEnv, cfg: PPOConfig, params: dict, *, n_episodes: int, mode: int = GREEDY, seed: int = 10_000,
+             critic: str = CRITIC, rollout=None) -> dict:
+    """Episode records (:data:`formation.env.ppo_rollout.EPISODE_KEYS`, arrays of
+    ``n_episodes``) of the greedy (``mode=GREEDY``) or random (``RANDOM``)
+    policy: the first episode of every environment of fresh runners, with the
+    training's compiled rollout (``rollout``, or a new one)."""
+    rollout = rollout or make_rollout(env, cfg.n_envs, cfg.n_steps, cfg.reward_scale, critic)
+    chunks = -(-(env.max_steps + 1) // cfg.n_steps)
+    out: dict[str, list] = {k: [] for k in EPISODE_KEYS}
+    got, r = 0, 0
+    while got < n_episodes:
+        runner = init_runner(env, dataclasses.replace(cfg, seed=seed + r), critic)
+        runner["params"] = params
+        first = {k: np.full(cfg.n_envs, np.nan) for k in EPISODE_KEYS}
+        for _ in range(chunks):
+            runner, traj, _ = rollout(runner, mode)
+            tr = jax.device_get({k: traj[k] for k in ("ep_done", *(f"ep_{k}" for k in EPISODE_KEYS))})
+            for t in range(cfg.n_steps):
+                new = tr["ep_done"][t] & np.isnan(first["return"])
+                for k in EPISODE_KEYS:
+                    first[k] = np.where(new, tr[f"ep_{k}"][t], first[k])
+        for k in EPISODE_KEYS:
+            out[k].extend(first[k].tolist())
+        got += cfg.n_envs
+        r += 1
+    return {k: np.asarray(v[:n_episodes]) for k, v in out.items()}
 
 
 # --- files -------------------------------------------------------------------------------

@@ -53,6 +53,9 @@ RENDER_MODES = ("rgb_array", "human")
 
 #: Scalar entries of ``info`` the adapter passes on to every agent's info dict.
 COMMON_INFO = ("phase", "phase_succeeded", "phase_failed", "success", "failure")
+#: Per-agent entries of ``info`` each agent's info dict carries (this step's
+#: air drawn, contact and bumper impulses: what the trainers log).
+AGENT_INFO = ("air_used_kg", "contacts", "edge_hits")
 
 
 @functools.lru_cache(maxsize=32)
@@ -96,7 +99,7 @@ def kernels(core: FormationEnv):
         mag, sat = act_mod.thrust_command(state.world_params, wrench, duty, use_wrench, state.done)
         obs, state, rew, term, trunc, info = core.step_command(use, state, mag, sat)
         f32 = lambda x: jnp.ravel(jnp.asarray(x, jnp.float32))  # noqa: E731
-        parts = [obs, rew, term, trunc, info["air_used_kg"]] + [info[k] for k in COMMON_INFO]
+        parts = [obs, rew, term, trunc] + [info[k] for k in AGENT_INFO] + [info[k] for k in COMMON_INFO]
         return key, packer().pack(state), jnp.concatenate([f32(p) for p in parts])
 
     def step_specs():
@@ -125,14 +128,15 @@ def state_kernel(core: FormationEnv):
 
 def unflatten_outputs(flat: np.ndarray, n_agents: int, obs_size: int):
     """Split the adapter kernel's float32 vector: ``(obs (A, D), rewards,
-    terminations, truncations, air_used_kg, common info dict)``."""
+    terminations, truncations, per-agent info dict of AGENT_INFO arrays, common info dict)``."""
     a, d = n_agents, obs_size
     i = a * d
     obs = flat[:i].reshape(a, d)
-    rew, term, trunc, air = (flat[i + k * a : i + (k + 1) * a] for k in range(4))
-    rest = flat[i + 4 * a :]
+    n = 3 + len(AGENT_INFO)
+    rew, term, trunc, *per_agent = (flat[i + k * a : i + (k + 1) * a] for k in range(n))
+    rest = flat[i + n * a :]
     common = {k: (bool(v) if k in ("phase_succeeded", "phase_failed", "success") else int(v)) for k, v in zip(COMMON_INFO, rest)}
-    return obs, rew, term > 0.5, trunc > 0.5, air, common
+    return obs, rew, term > 0.5, trunc > 0.5, dict(zip(AGENT_INFO, per_agent)), common
 
 
 class FormationParallelEnv(ParallelEnv):
@@ -281,7 +285,7 @@ class FormationParallelEnv(ParallelEnv):
         prev = self.host() if self.render_mode == "human" else None
         self._key, self._state, flat = self._step_fn(self._key, self._state, wrench, duty, self._use_wrench)
         self._cycles += 1
-        obs, rew, term, trunc, air, common = unflatten_outputs(np.array(flat), len(self.possible_agents), self.fenv.obs_size)
+        obs, rew, term, trunc, per_agent, common = unflatten_outputs(np.array(flat), len(self.possible_agents), self.fenv.obs_size)
         if self.max_cycles is not None and self._cycles >= self.max_cycles:
             trunc = trunc | ~term
         self._host_prev, self._host = prev, None
@@ -292,7 +296,7 @@ class FormationParallelEnv(ParallelEnv):
             r[a] = float(rew[i])
             te[a] = bool(term[i])
             tr[a] = bool(trunc[i]) and not te[a]
-            inf[a] = {**common, "air_used_kg": float(air[i])}
+            inf[a] = {**common, **{k: float(v[i]) for k, v in per_agent.items()}}
         self.agents = [a for a in live if not (te[a] or tr[a])]
         if self.render_mode == "human":
             self.render()

@@ -75,6 +75,8 @@ def vec_kernels(env: AutoReset, n_envs: int):
             "truncated": trunc & ~term,
             "air_used_kg": info["air_used_kg"],
             "collisions": info["collisions"],
+            "contacts": info["contacts"],
+            "edge_hits": info["edge_hits"],
             "success": info["success"],
         }
         return key, packer.pack(state), outputs
@@ -157,7 +159,9 @@ class FormationVecEnv(VecEnv):
         obs = np.array(out["obs"]).reshape(n, -1)  # a writable copy (torch warns on read-only arrays)
         reward = out["reward"].reshape(n).astype(np.float32)
         done = np.repeat(out["over"], self.n_agents)
-        infos = [{} for _ in range(n)]
+        # Each sub-environment's step costs (what policies/train_sb3.py logs per episode).
+        air, contacts, edges = (np.asarray(out[k], np.float64).reshape(n).tolist() for k in ("air_used_kg", "contacts", "edge_hits"))
+        infos = [{"air_used_kg": a, "contacts": c, "edge_hits": e} for a, c, e in zip(air, contacts, edges)]
         if done.any():
             final = out["final_obs"].reshape(n, -1)
             trunc = out["truncated"].reshape(n)

@@ -7,7 +7,7 @@ task's fields, metrics and reward).
 
 from __future__ import annotations
 
-from formation.tasks import docking, flight, formation_keeping, rendezvous
+from formation.tasks import docking, flight, formation_keeping, pursuit, rendezvous
 from formation.tasks.contact import CONTACT_FIELDS, apply_captures, with_contact_limits
 from formation.tasks.base import (
     ACTIVE,
@@ -27,7 +27,7 @@ from formation.tasks.base import (
 #: contact options (:func:`formation.tasks.contact.with_contact_limits`).
 TASKS: dict[str, Task] = {
     t.name: with_contact_limits(t)
-    for t in (rendezvous.TASK, docking.TASK, formation_keeping.TASK, flight.FLY, flight.FLIGHT_TIME)
+    for t in (rendezvous.TASK, docking.TASK, formation_keeping.TASK, flight.FLY, flight.FLIGHT_TIME, pursuit.TASK)
 }
 
 

@@ -16,6 +16,7 @@ from env_case import SMALL, adapter
 
 from formation import shapes
 from formation.env import AutoReset, FormationEnv, make_config
+from formation.env.costs import COST_KEYS, price
 from formation.env.functional import NEXT_START_TAG
 from formation.scenario import loads
 from formation.tasks import Failure
@@ -94,7 +95,7 @@ def test_reward_is_the_documented_sum_of_its_terms(goto_pd_flight):
         + w.success_bonus * info["phase_succeeded"][:, None]
         - w.failure_penalty * info["phase_failed"][:, None]
         - w.agent_failure_penalty * newly_failed
-        - w.air_cost_per_g * 1000.0 * info["air_used_kg"]
+        - price(w, {k: info[k] for k in COST_KEYS})
     )
     expected = np.where(np.asarray(b.done), 0.0, expected)
     np.testing.assert_allclose(f.reward, expected, rtol=0, atol=REWARD_TOL)

@@ -1,5 +1,9 @@
-"""The pure-JAX IPPO trainer learns goto_v1 clearly better than the random
-policy, and its saved actor loads back as the ``trained`` policy."""
+"""The pure-JAX PPO trainers (IPPO, MAPPO) learn goto_v1, log the air and
+contact figures of their episodes, share one compiled rollout for training
+and evaluation, and their saved actor loads back as the ``trained`` policy.
+
+The trainers are built once per module (``trainers``): every test reuses
+their compiled rollout and update."""
 
 from __future__ import annotations
 
@@ -8,40 +12,92 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from formation.env import ippo
+from formation.env import ippo, mappo
+from formation.env.costs import COST_KEYS
 
 #: Required lead of the trained greedy policy over the random one, in mean
-#: episode return. Random flying earns about -570 on goto_v1 (far from the
-#: goal for 60 steps); a policy that reaches and holds the goal earns > 0.
+#: episode return (slow tier). Random flying earns about -600 on goto_v1
+#: (far from the goal, wasting air); one that reaches and holds it earns > 0.
 MARGIN = 200.0
+#: The smoke training's critic fits: its value loss over the last two
+#: iterations is below this fraction of the first two's (the critic starts
+#: at 0 against returns of about -60 after ``reward_scale``).
+VALUE_LOSS_DROP = 0.5
+SMOKE = ippo.PPOConfig(iterations=6, n_envs=32, n_steps=32, seed=0)
+LONG = ippo.PPOConfig(iterations=30, n_envs=32, n_steps=32, seed=0)
 
 
 @pytest.fixture(scope="module")
-def trained(small_env):
-    cfg = ippo.PPOConfig(iterations=30, n_envs=64, n_steps=32, seed=0)
-    params, hist = ippo.train(small_env, cfg)
-    return params, hist
+def trainers(small_env):
+    """``(rollout, learn)`` per critic, compiled once for the module."""
+    return {c: ippo.make_trainer(small_env, SMOKE, c) for c in ("local", "central")}
+
+
+@pytest.fixture(scope="module")
+def smoke(small_env, trainers):
+    return {c: ippo.train(small_env, SMOKE, critic=c, trainer=trainers[c]) for c in ("local", "central")}
+
+
+def _curve(hist):
+    r = hist["episode_return"]
+    return r[np.isfinite(r)]
+
+
+@pytest.mark.parametrize("critic", ["local", "central"])
+def test_smoke_training_decreases_the_value_loss(smoke, critic):
+    _, hist = smoke[critic]
+    vf = hist["value_loss"]
+    assert np.all(np.isfinite(hist["loss"])) and np.all(np.isfinite(vf))
+    assert np.mean(vf[-2:]) < VALUE_LOSS_DROP * np.mean(vf[:2]), vf
+    assert np.sum(hist["episodes"]) > 0
+
+
+def test_every_training_log_has_air_contacts_and_edges(smoke):
+    for critic, (_, hist) in smoke.items():
+        for k in (*COST_KEYS, "success", "episodes", "env_steps"):
+            assert k in hist, (critic, k)
+        ended = hist["episodes"] > 0
+        assert np.all(np.isfinite(hist["air_used_g"][ended])) and np.all(hist["air_used_g"][ended] > 0.0)
+        assert np.all(hist["contacts"][ended] >= 0.0) and np.all(hist["edge_hits"][ended] >= 0.0)
+
+
+def test_evaluation_reuses_the_training_rollout(small_env, trainers, smoke):
+    rollout, _ = trainers["local"]
+    params, _ = smoke["local"]
+    n = SMOKE.n_envs + 3  # two rounds of fresh runners
+    greedy = ippo.evaluate(small_env, SMOKE, params, n_episodes=n, rollout=rollout)
+    rand = ippo.evaluate(small_env, SMOKE, params, n_episodes=n, mode=ippo.RANDOM, rollout=rollout)
+    for rec in (greedy, rand):
+        assert all(rec[k].shape == (n,) and np.all(np.isfinite(rec[k])) for k in rec)
+        assert np.all(rec["length"] >= 1) and np.all(rec["length"] <= small_env.max_steps)
+    # The random policy fires thrusters at random: it draws more air than the trained one.
+    assert np.median(rand["air_used_g"]) > np.median(greedy["air_used_g"])
+    assert rollout._cache_size() == 1  # one compile served training and both evaluations
+
+
+def test_mappo_critic_reads_the_global_state(small_env):
+    runner = mappo.init_runner(small_env, SMOKE)
+    n_in = runner["params"]["critic"][0]["w"].shape[0]
+    assert n_in == small_env.state_size + small_env.n_agents
+    assert runner["params"]["actor"][0]["w"].shape[0] == small_env.obs_size
 
 
 @pytest.mark.slow
-def test_ippo_beats_random(small_env, trained):
-    params, hist = trained
-    evaluate = ippo.make_evaluator(small_env, n_episodes=32)
-    key = jax.random.PRNGKey(99)
-    r_trained = float(np.mean(evaluate(params["actor"], False, key)))
-    r_random = float(np.mean(evaluate(params["actor"], True, key)))
-    assert np.isfinite(r_trained) and np.isfinite(r_random)
+def test_ippo_beats_random(small_env):
+    params, hist = ippo.train(small_env, LONG)
+    r_trained = float(np.mean(ippo.evaluate(small_env, LONG, params, n_episodes=32)["return"]))
+    r_random = float(np.mean(ippo.evaluate(small_env, LONG, params, n_episodes=32, mode=ippo.RANDOM)["return"]))
     assert r_trained > r_random + MARGIN, (r_trained, r_random)
-    # The learning curve went up too (mean return of finished training episodes).
-    curve = hist["episode_return"][np.isfinite(hist["episode_return"])]
+    curve = _curve(hist)
     assert curve[-1] > curve[0] + MARGIN / 2, curve
 
 
-def test_saved_actor_loads_as_trained_policy(small_env, trained, tmp_path):
+def test_saved_actor_loads_as_trained_policy(small_env, smoke, tmp_path):
     from formation.controllers.trained import TRAINED
+    from formation.tasks import timeline
     from formation.world import sense
 
-    params, _ = trained
+    params, _ = smoke["local"]
     path = tmp_path / "goto.npz"
     ippo.save(path, params, small_env)
     actor, meta = ippo.load(path)
@@ -49,15 +105,12 @@ def test_saved_actor_loads_as_trained_policy(small_env, trained, tmp_path):
     info = {"control_dt_s": 0.5, "n_steps": small_env.scenario.n_steps, "dtype": jnp.float32}
     gains = TRAINED.arrays({"path": str(path)}, info)
     obs, state = jax.jit(small_env.reset)(jax.random.PRNGKey(0))
-    from formation.tasks import timeline
-
     ctx = timeline.context(small_env.scenario, state.timeline, state.world_params, state.world)
     raw = sense(state.world_params, state.world, key=jax.random.PRNGKey(1))
     one = lambda x: x[0]  # noqa: E731
     wrench = TRAINED.act(gains, jax.tree.map(one, raw), jax.tree.map(one, ctx))
-    expected = np.clip(np.asarray(ippo.greedy_action(actor, np.asarray(obs), False))[0], -1, 1) * np.asarray(meta["wrench_reach"])
     assert wrench.shape == (3,)
-    # Same network; the observations differ only by the sensing noise draw.
     assert np.all(np.isfinite(np.asarray(wrench)))
     assert np.all(np.abs(np.asarray(wrench)) <= np.asarray(meta["wrench_reach"]) + 1e-6)
-    assert expected.shape == (3,)
+    for a, b in zip(actor, params["actor"]):
+        np.testing.assert_array_equal(a["w"], np.asarray(b["w"]))

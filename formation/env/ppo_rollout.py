@@ -1,0 +1,149 @@
+"""Rollouts and advantages for the pure-JAX PPO trainers (:mod:`formation.env.ippo`,
+:mod:`formation.env.mappo`): one compiled rollout for training, evaluation and
+the random baseline.
+
+Promises:
+
+* :func:`make_rollout` gives ``rollout(runner, mode) -> (runner, traj,
+  last_value)``: ``n_steps`` steps of ``AutoReset(env)`` ``vmap``-ed over
+  ``n_envs`` environments in one ``lax.scan``. ``mode`` is traced (one compile
+  serves all three): :data:`EXPLORE` samples the policy, :data:`GREEDY` takes
+  its mean or argmax, :data:`RANDOM` the uniform policy of the action space.
+* The critic sees :func:`critic_input`: the agent's own observation
+  (``"local"``, IPPO) or the global state (:meth:`FormationEnv.state_vector`)
+  with the agent's one-hot index (``"central"``, MAPPO).
+* Every step records, per environment, whether an episode ended
+  (``ep_done``) and that episode's return, success and costs (``ep_*``: per
+  agent means of the episode's sums of :data:`formation.env.costs.COST_KEYS`),
+  so that every training log has air, contacts and edge hits.
+* :func:`blank_runner` is a runner whose environments are all done, built
+  from shapes alone (no compile): the rollout's first step starts every
+  environment from the start it draws. Its placeholder transitions are
+  masked (``valid`` False) and never counted as episodes.
+* :func:`gae` is generalized advantage estimation with ``done`` cutting the
+  bootstrap (truncation is treated as termination).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from formation.env.costs import COST_KEYS
+from formation.env.functional import AutoReset, FormationEnv
+from formation.env.ppo_nets import greedy_action, logp_entropy, mlp_apply, random_action, sample_action
+
+#: Rollout modes (a traced int32).
+EXPLORE, GREEDY, RANDOM = 0, 1, 2
+#: ``fold_in`` tag of the key that redraws the next episodes' starts each rollout.
+RESAMPLE_TAG = 0x5EED
+#: What an episode record holds, per environment (means over the agents).
+EPISODE_KEYS = ("return", "success", "length", *COST_KEYS)
+CRITICS = ("local", "central")
+
+
+def critic_size(env: FormationEnv, critic: str) -> int:
+    if critic not in CRITICS:
+        raise ValueError(f"critic must be one of {CRITICS}, got {critic!r}")
+    return env.obs_size if critic == "local" else env.state_size + env.n_agents
+
+
+def critic_input(env: FormationEnv, critic: str, obs, state):
+    """``(B, A, C)`` critic inputs of a batch of environments: ``obs`` ``(B, A, D)``
+    itself (``local``), or the global state and a one-hot agent index (``central``)."""
+    if critic == "local":
+        return obs
+    b, a = obs.shape[:2]
+    s = jax.vmap(env.state_vector)(state).astype(jnp.float32)  # (B, S)
+    eye = jnp.broadcast_to(jnp.eye(a, dtype=jnp.float32), (b, a, a))
+    return jnp.concatenate([jnp.broadcast_to(s[:, None, :], (b, a, s.shape[-1])), eye], axis=-1)
+
+
+def blank_runner(env: FormationEnv, params, opt, n_envs: int, key) -> dict:
+    """A runner with every environment done (zeros of the right shapes)."""
+    venv = AutoReset(env)
+    obs_s, state_s = jax.eval_shape(jax.vmap(venv.reset), jax.random.split(jax.random.PRNGKey(0), n_envs))
+    zeros = lambda s: jnp.zeros(s.shape, s.dtype)  # noqa: E731
+    state = jax.tree.map(zeros, state_s).replace(done=jnp.ones(state_s.done.shape, bool))
+    acc = {k: jnp.zeros((n_envs, env.n_agents), jnp.float32) for k in COST_KEYS}
+    acc["success"] = jnp.zeros((n_envs,), bool)
+    return {"params": params, "opt": opt, "obs": jax.tree.map(zeros, obs_s), "state": state, "key": key, "acc": acc}
+
+
+def make_rollout(env: FormationEnv, n_envs: int, n_steps: int, reward_scale: float, critic: str) -> Callable:
+    """The jitted ``rollout(runner, mode)`` (see the module docstring)."""
+    venv = AutoReset(env)
+    mode_name = env.config.action_mode
+    discrete = mode_name == "motion"
+    b, a = n_envs, env.n_agents
+    step_v = jax.vmap(venv.step)
+
+    def body(carry, _):
+        params, obs, state, key, acc, mode = carry
+        key, k_act, k_env, k_rand = jax.random.split(key, 4)
+        flat_obs = obs.reshape(b * a, -1)
+        sampled, _ = sample_action(params, flat_obs, k_act, discrete)
+        rand = random_action(k_rand, sampled.shape, mode_name)
+        greedy = greedy_action(params["actor"], flat_obs, discrete).astype(rand.dtype)
+        act = jnp.where(mode == EXPLORE, sampled.astype(rand.dtype), jnp.where(mode == GREEDY, greedy, rand))
+        logp, _ = logp_entropy(params, flat_obs, act, discrete)  # of the action taken, whatever the mode
+        cin = critic_input(env, critic, obs, state).reshape(b * a, -1)
+        value = mlp_apply(params["critic"], cin)[:, 0]
+        valid = ~state.done.reshape(b * a)
+        env_act = act.reshape((b, a) + act.shape[1:])
+        obs2, state2, rew, term, trunc, info = step_v(jax.random.split(k_env, b), state, env_act)
+        done = (term | trunc).reshape(b * a)
+        # Episode records: a placeholder (blank) state has step 0 and is never an episode.
+        live = ~state.done  # (B, A)
+        acc = {k: acc[k] + jnp.where(live, info[k], 0.0) for k in COST_KEYS} | {"success": acc["success"] | info["success"]}
+        finished = info["episode_done"] & (state.step > 0)
+        record = {k: jnp.mean(acc[k], axis=-1) for k in COST_KEYS}
+        record |= {"return": jnp.mean(info["episode_return"], axis=-1), "success": acc["success"].astype(jnp.float32),
+                   "length": (state.step + 1).astype(jnp.float32)}
+        over = info["episode_done"][:, None]
+        acc = {k: jnp.where(over, 0.0, acc[k]) for k in COST_KEYS} | {"success": acc["success"] & ~info["episode_done"]}
+        tr = dict(obs=flat_obs, cin=cin, act=act, logp=logp, value=value, rew=rew.reshape(b * a) * reward_scale,
+                  done=done, valid=valid, ep_done=finished, **{f"ep_{k}": v for k, v in record.items()})
+        return (params, obs2, state2, key, acc, mode), tr
+
+    def rollout(runner, mode):
+        params, obs, state, key = runner["params"], runner["obs"], runner["state"], runner["key"]
+        # A new start per environment for the episodes that begin in this
+        # rollout (a key folded from the runner's, which stays as it was).
+        k_next = jax.random.fold_in(key, RESAMPLE_TAG)
+        state = jax.vmap(venv.resample)(jax.random.split(k_next, b), state)
+        init = (params, obs, state, key, runner["acc"], jnp.asarray(mode, jnp.int32))
+        (params, obs, state, key, acc, _), traj = jax.lax.scan(body, init, None, length=n_steps)
+        last_value = mlp_apply(params["critic"], critic_input(env, critic, obs, state).reshape(b * a, -1))[:, 0]
+        # An agent done before the last step has its later transitions masked;
+        # the bootstrap value is cut by `done`.
+        return dict(runner, obs=obs, state=state, key=key, acc=acc), traj, last_value
+
+    return jax.jit(rollout)
+
+
+def gae(traj, last_value, gamma: float, lam: float):
+    """``(advantages, returns)`` of a trajectory (``(T, B*A)`` arrays)."""
+
+    def body(carry, x):
+        next_value, next_adv = carry
+        nonterminal = 1.0 - x["done"].astype(jnp.float32)
+        delta = x["rew"] + gamma * next_value * nonterminal - x["value"]
+        adv = delta + gamma * lam * nonterminal * next_adv
+        return (x["value"], adv), adv
+
+    xs = {k: traj[k] for k in ("done", "rew", "value")}
+    _, adv = jax.lax.scan(body, (last_value, jnp.zeros_like(last_value)), xs, reverse=True)
+    return adv, adv + traj["value"]
+
+
+def episode_stats(traj) -> dict:
+    """Means over the episodes that ended in ``traj`` of its ``ep_*`` records
+    (``episodes``: how many; NaN where none), as scalars."""
+    w = traj["ep_done"].astype(jnp.float32)
+    n = jnp.sum(w)
+    out = {k: jnp.where(n > 0, jnp.sum(w * traj[f"ep_{k}"]) / jnp.maximum(n, 1.0), jnp.nan) for k in EPISODE_KEYS}
+    out["episodes"] = n
+    return out
