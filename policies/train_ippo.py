@@ -91,26 +91,19 @@ def main(argv=None) -> int:
               f"[{time.perf_counter() - t0:.0f} s]", flush=True)
         runner["params"] = params
         runner["opt"] = ippo.adam_init(params)
+        bc_out = Path(args.out) if args.out else ROOT / "policies" / "trained" / f"{args.scenario}_{args.action_mode}.npz"
+        ippo.save(bc_out.with_name(bc_out.stem + "_bc.npz"), params, env, cfg, extra=dict(extra, stage="behaviour cloning only"))
         extra.update(imitation_rounds=args.imitate, bc_steps=args.bc_steps)
 
-    history: dict[str, list] = {}
-    t_train = time.perf_counter()
-    for i in range(cfg.iterations):
-        runner, traj, last_value = rollout(runner, ippo.EXPLORE)
-        runner, m = learn(runner, traj, last_value)
-        m = {k: float(v) for k, v in jax.device_get(m).items()}
-        m["env_steps"] = (i + 1) * cfg.n_envs * cfg.n_steps
-        m["wall_s"] = time.perf_counter() - t0
-        for k, v in m.items():
-            history.setdefault(k, []).append(v)
+    def log(i, m):
         if i % 10 == 0 or i == cfg.iterations - 1:
             print(f"iter {i:4d}  steps {m['env_steps']:8.0f}  return {m['episode_return']:9.2f}  success {m['success']:5.2f}  "
                   f"air {m['air_used_g']:7.2f} g  contacts {m['contacts']:6.2f}  edge hits {m['edge_hits']:6.2f}  "
                   f"impact {m['impact_speed_m_s']:5.3f} m/s  entropy {m['entropy']:6.3f}  {m['wall_s']:6.1f} s", flush=True)
-        if args.time_budget_s is not None and time.perf_counter() - t_train > args.time_budget_s:
-            print(f"time budget reached after {i + 1} iterations", flush=True)
-            break
-    params = runner["params"]
+
+    params, history = ippo.train(env, cfg, log=log, critic=critic, trainer=(rollout, learn), runner=runner,
+                                 time_budget_s=args.time_budget_s)
+    print(f"trained {len(history['env_steps'])} iterations [{time.perf_counter() - t0:.0f} s since start]", flush=True)
 
     ev = dict(n_episodes=args.eval_episodes, critic=critic, rollout=rollout)
     greedy = ippo.evaluate(env, cfg, params, mode=ippo.GREEDY, **ev)
@@ -126,7 +119,7 @@ def main(argv=None) -> int:
     if classical is not None:
         saved |= {f"eval_classical_{k}": v for k, v in classical.items()}
     np.savez(out.with_name(out.stem + "_history.npz"), eval_trained=greedy["return"], eval_random=rand["return"], **saved,
-             **{k: np.asarray(v) for k, v in history.items()})
+             **history)
     print(f"wrote {out}")
     return 0
 

@@ -95,10 +95,11 @@ def clone(params: dict, data: dict, *, steps: int, batch: int, lr: float, key, m
         return bc + 0.5 * vf, (bc, vf)
 
     grad = jax.grad(loss, has_aux=True)
+    data = {k: jnp.asarray(data[k]) for k in (*TRAIN_KEYS, "ret")}
     n = data["obs"].shape[0]
 
     @jax.jit
-    def run(params, key):
+    def run(params, data, key):
         def one(carry, k):
             p, opt = carry
             idx = jax.random.randint(k, (batch,), 0, n)
@@ -109,4 +110,4 @@ def clone(params: dict, data: dict, *, steps: int, batch: int, lr: float, key, m
         (p, _), losses = jax.lax.scan(one, (params, adam_init(params)), jax.random.split(key, steps))
         return p, losses
 
-    return run(params, key)
+    return run(params, data, key)

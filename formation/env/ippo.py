@@ -127,15 +127,19 @@ def make_iteration(env: FormationEnv, cfg: PPOConfig, critic: str = CRITIC) -> C
 
 
 def train(env: FormationEnv, cfg: PPOConfig = PPOConfig(), *, log: Callable[[int, dict], None] | None = None,
-          critic: str = CRITIC, trainer=None):
+          critic: str = CRITIC, trainer=None, runner: dict | None = None, time_budget_s: float | None = None):
     """Train; returns ``(params, history)`` with ``history`` a dict of per-iteration
     NumPy arrays: ``episode_return``, ``success``, ``length``, ``air_used_g``,
     ``contacts``, ``edge_hits``, ``impact_speed_m_s`` (means over the episodes
     that ended in the iteration, NaN if none; the cost ones per agent),
     ``episodes``, the losses, ``env_steps`` (cumulative) and ``wall_s``.
-    ``trainer`` reuses the ``(rollout, learn)`` of :func:`make_trainer`."""
+
+    ``trainer`` reuses the ``(rollout, learn)`` of :func:`make_trainer`;
+    ``runner`` starts from it (e.g. cloned parameters) instead of
+    :func:`init_runner`; ``time_budget_s`` stops after the iteration that
+    passes that much wall time."""
     rollout, learn = trainer or make_trainer(env, cfg, critic)
-    runner = init_runner(env, cfg, critic)
+    runner = runner if runner is not None else init_runner(env, cfg, critic)
     history: dict[str, list] = {}
     t0 = time.perf_counter()
     for i in range(cfg.iterations):
@@ -148,6 +152,8 @@ def train(env: FormationEnv, cfg: PPOConfig = PPOConfig(), *, log: Callable[[int
             history.setdefault(k, []).append(v)
         if log is not None:
             log(i, m)
+        if time_budget_s is not None and m["wall_s"] > time_budget_s:
+            break
     return runner["params"], {k: np.asarray(v) for k, v in history.items()}
 
 

@@ -89,9 +89,11 @@ def make_rollout(env: FormationEnv, n_envs: int, n_steps: int, reward_scale: flo
         greedy = greedy_action(params["actor"], flat_obs, discrete).astype(rand.dtype)
         act = jnp.where(mode == EXPLORE, sampled.astype(rand.dtype), jnp.where(mode == GREEDY, greedy, rand))
         logp, _ = logp_entropy(params, flat_obs, act, discrete)  # of the action taken, whatever the mode
-        cin = critic_input(env, critic, obs, state).reshape(b * a, -1)
-        value = mlp_apply(params["critic"], cin)[:, 0]
         valid = ~state.done.reshape(b * a)
+        # A blank runner's placeholder state has no meaningful global state
+        # (0/0 in its normalization): zero it, so no NaN reaches a gradient.
+        cin = jnp.where(valid[:, None], critic_input(env, critic, obs, state).reshape(b * a, -1), 0.0)
+        value = mlp_apply(params["critic"], cin)[:, 0]
         env_act = act.reshape((b, a) + act.shape[1:])
         obs2, state2, rew, term, trunc, info = step_v(jax.random.split(k_env, b), state, env_act)
         done = (term | trunc).reshape(b * a)
