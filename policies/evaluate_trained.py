@@ -37,7 +37,8 @@ def with_trained(scenario: str, path: str):
     raw = tomllib.loads(resolve(scenario).read_text(encoding="utf-8"))
     for agent in raw["agents"]:
         agent["controller"] = {"policy": "trained", "gains": {"path": str(path)}}
-    raw["name"] = f"{raw['name']}_trained"
+    base, _, version = raw["name"].rpartition("_v")
+    raw["name"] = f"{base}_trained_v{version}"  # a versioned name of its own
     return from_dict(raw, source=f"{scenario} flown by {path}")
 
 
