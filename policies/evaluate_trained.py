@@ -8,8 +8,8 @@ and sweeps fly it).
 
 Prints and writes (``policies/trained/<scenario>_wrench_eval.json``) per
 controller: success rate, median air per agent (g), mean and median contact
-impulses per run (all agents; the sweep's ``collisions`` column) and bumper
-impulses per run, and the targets of issue 12 (success >= 95 %, median air
+events per run (touches begun, per pair; the sweep's ``contact_events``
+column) and edge events per run (``edge_events``), and the targets of issue 12 (success >= 95 %, median air
 <= 2x classical, contacts <= classical) met or not.
 """
 
@@ -43,8 +43,8 @@ def with_trained(scenario: str, path: str):
 
 
 def figures(out: dict) -> dict:
-    coll = np.asarray(out["collision_count"]).sum(axis=1)
-    edge = np.asarray(out["edge_hit_count"]).sum(axis=1)
+    coll = np.triu(np.asarray(out["pair_contact_events"]), 1).sum(axis=(1, 2))  # the sweep's contact_events
+    edge = np.asarray(out["edge_event_count"]).sum(axis=1)  # the sweep's edge_events
     return {
         "runs": int(len(coll)),
         "success": float(np.mean(out["success"])),
@@ -52,7 +52,8 @@ def figures(out: dict) -> dict:
         "mean_air_g_per_agent": float(np.mean(1000.0 * np.asarray(out["air_used_kg"]))),
         "mean_contacts_per_run": float(np.mean(coll)),
         "median_contacts_per_run": float(np.median(coll)),
-        "mean_edge_hits_per_run": float(np.mean(edge)),
+        "mean_edge_events_per_run": float(np.mean(edge)),
+        "mean_peak_impact_m_s": float(np.mean(np.asarray(out["peak_impact_m_s"]).max(axis=(1, 2)))),
     }
 
 

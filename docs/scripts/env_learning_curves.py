@@ -20,6 +20,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from formation.controllers import weights  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ("rendezvous_v1", "docking_v1", "formation_v1")
 
@@ -42,7 +44,8 @@ def figure(scenario: str) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
 
-    ax.set_title(f"{scenario}, wrench actions: pure-JAX PPO, behaviour-cloned start")
+    _, meta = weights.read(ROOT / "policies" / "trained" / f"{scenario}_wrench.npz")
+    ax.set_title(f"{scenario}: {meta.get('trainer', 'PPO')} from a cloned start", fontsize=10)
     bx.plot(steps[ok], air[ok], "-", lw=1, color="tab:gray", label="training episodes")
     for key, color, name in [("eval_trained_air_used_g", "tab:green", "trained"), ("eval_classical_air_used_g", "tab:blue", "classical")]:
         if key in h:

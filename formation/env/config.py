@@ -48,11 +48,12 @@ class RewardConfig:
             ``docs/env.md``), so 0.5/g prices a full-on step at about a quarter
             of a step of a typical task error, and 160 g of wasted air at more
             than the whole classical return of rendezvous_v1.
-        contact_cost: per slider-slider contact impulse (the sweep's ``collisions``).
-        edge_cost: per bumper impulse (the sweep's ``edge_hits``).
+        contact_cost: per contact event (a slider-slider touch that begins; the
+            sweep's ``contact_events``).
+        edge_cost: per edge event (a bumper touch that begins; ``edge_events``).
         impact_cost_per_m_s: per m/s of the step's hardest impact speed
             (:mod:`formation.env.costs`); 10 makes a 0.1 m/s bump cost as much
-            as one contact impulse.
+            as one contact event.
     """
 
     task: float = 1.0

@@ -4,15 +4,16 @@ reward (``docs/env.md``, "Rewards": the defaults and why).
 Promises:
 
 * :func:`step_costs` reads only what the world reported (the world state
-  before and after the step, and its :class:`~formation.world.StepEvents`):
-  per agent ``air_used_g``, ``contacts`` (slider-slider contact impulses, the
-  sweep's ``collisions`` column counts the same), ``edge_hits`` (bumper
-  impulses, the sweep's ``edge_hits``) and ``impact_speed_m_s``.
-* ``impact_speed_m_s`` is an upper bound of the normal closing speed of the
-  step's hardest contact, from the velocities at the start of the step: the
-  largest relative speed ``|v_i - v_j|`` over the partners ``j`` the agent
-  touched, and the agent's own speed if it hit a bumper (the wall does not
-  move). Zero without contact.
+  before the step and its :class:`~formation.world.StepEvents`): per agent
+  ``air_used_g``, ``contacts`` (contact events: slider-slider touches that
+  began this step, a sustained push is one; the sweep's ``contact_events``
+  counts the same), ``edge_hits`` (bumper touches that began, the sweep's
+  ``edge_events``) and ``impact_speed_m_s``.
+* ``impact_speed_m_s`` is the step's hardest impact: the largest normal
+  approach speed at the start of a touch with another slider (the world's
+  ``impact_speed_m_s``) and, for a bumper touch, the agent's own speed at the
+  start of the step (an upper bound of its normal speed: the wall does not
+  move). Zero without a touch.
 * :func:`price` is the reward's cost term of those quantities with the
   weights of :class:`~formation.env.config.RewardConfig`; it is >= 0 and is
   0 for a step without air, contact or edge.
@@ -30,23 +31,21 @@ from formation import dynamics
 COST_KEYS = ("air_used_g", "contacts", "edge_hits", "impact_speed_m_s")
 
 
-def step_costs(ws0, ws, events) -> dict:
+def step_costs(ws0, events) -> dict:
     """Air, contact and edge quantities of one step, each ``(A,)``.
 
     Args:
         ws0: the world state before the step.
-        ws: the world state after it.
         events: the step's :class:`~formation.world.StepEvents`.
     """
-    dtype = ws.sliders.state.dtype
+    dtype = ws0.sliders.state.dtype
+    pair_speed = jnp.max(events.impact_speed_m_s, axis=-1)  # 0 where no touch began
     v0 = dynamics.inertial_velocity(ws0.sliders.state)  # (A, 2) m/s, before the step
-    rel = jnp.linalg.norm(v0[:, None, :] - v0[None, :, :], axis=-1)  # (A, A)
-    pair_speed = jnp.max(jnp.where(events.collided_with, rel, 0.0), axis=-1)
-    edge_speed = jnp.where(events.edge_hit, jnp.linalg.norm(v0, axis=-1), 0.0)
+    edge_speed = jnp.where(events.edge_event_count > 0, jnp.linalg.norm(v0, axis=-1), 0.0)
     return {
         "air_used_g": jnp.asarray(1000.0 * events.air_used_kg, dtype),
-        "contacts": jnp.asarray(events.collision_count, dtype),
-        "edge_hits": jnp.asarray(ws.edge_hit_count - ws0.edge_hit_count, dtype),
+        "contacts": jnp.asarray(events.contact_event_count, dtype),
+        "edge_hits": jnp.asarray(events.edge_event_count, dtype),
         "impact_speed_m_s": jnp.asarray(jnp.maximum(pair_speed, edge_speed), dtype),
     }
 

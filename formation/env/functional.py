@@ -287,7 +287,7 @@ class FormationEnv:
         ref = state.ref_position_m
         progress = jnp.linalg.norm(p0 - ref, axis=-1) - jnp.linalg.norm(p1 - ref, axis=-1)
         shown = jnp.asarray(state.timeline.phase < len(self.scenario.phases))
-        cost = costs.step_costs(ws0, ws, events)  # air and contact, priced below (formation.env.costs)
+        cost = costs.step_costs(ws0, events)  # air and contact, priced below (formation.env.costs)
         reward = (
             w.task * jnp.asarray(verdict.reward, dtype)
             + w.progress * jnp.where(shown, progress, 0.0)

@@ -61,6 +61,9 @@ class RewardWeights:
     failure_penalty: jnp.ndarray
     agent_failure_penalty: jnp.ndarray
     air_cost_per_g: jnp.ndarray
+    contact_cost: jnp.ndarray
+    edge_cost: jnp.ndarray
+    impact_cost_per_m_s: jnp.ndarray
 
 
 @pytree_dataclass

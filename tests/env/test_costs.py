@@ -1,7 +1,7 @@
 """The reward's air and contact terms (``formation/env/costs.py``): the
-per-step quantities add up to the world's own counters, the impact speed is
-the closing speed of the contact, and the reward is minus their price when the
-task terms are weighted 0."""
+per-step quantities add up to the world's own counters (contact and edge
+events), the impact speed is the closing speed of the contact, and the reward
+is minus their price when the task terms are weighted 0."""
 
 from __future__ import annotations
 
@@ -69,11 +69,12 @@ def bump():
 
 def test_costs_add_up_to_the_world_counters(bump):
     env, final, _, c = bump
-    np.testing.assert_allclose(c["contacts"].sum(axis=0), np.asarray(final.world.collision_count), atol=SUM_TOL)
-    np.testing.assert_allclose(c["edge_hits"].sum(axis=0), np.asarray(final.world.edge_hit_count), atol=SUM_TOL)
+    np.testing.assert_allclose(c["contacts"].sum(axis=0), np.asarray(final.world.contact_event_count), atol=SUM_TOL)
+    np.testing.assert_allclose(c["edge_hits"].sum(axis=0), np.asarray(final.world.edge_event_count), atol=SUM_TOL)
     np.testing.assert_allclose(c["air_used_g"].sum(axis=0), 1000.0 * np.asarray(final.world.air_used_kg), rtol=1e-5)
-    assert c["contacts"][:, A].sum() >= 1 and c["contacts"][:, B].sum() >= 1 and c["contacts"][:, C].sum() == 0
-    assert c["edge_hits"][:, C].sum() >= 1 and c["edge_hits"][:, A].sum() == 0
+    # One head-on bump and one bumper touch: one event each (not one per substep of contact).
+    assert c["contacts"][:, A].sum() == 1 and c["contacts"][:, B].sum() == 1 and c["contacts"][:, C].sum() == 0
+    assert c["edge_hits"][:, C].sum() == 1 and c["edge_hits"][:, A].sum() == 0
     assert all(np.all(c[k] >= 0.0) for k in COST_KEYS)
 
 
