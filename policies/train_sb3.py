@@ -85,7 +85,6 @@ def cost_logger():
 
 def main(argv=None) -> int:
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecMonitor
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="goto_v1")
