@@ -1,8 +1,11 @@
 """Allocator numerics (issue 16): tiny demands, weight floor, bound checks, the
 convergence certificate, derivatives and warm starts.
 
-Shapes are kept few (a batch of ``M`` problems on the paper's layout, or one
-problem), so each dtype compiles ``solve`` a handful of times for the whole file.
+Shapes are kept few: batches of ``M`` problems on the paper's layout go through
+``allocation_shared.solve_padded`` (one program per dtype, padded to the shape
+``test_solver`` compiles anyway, and one with ``dual0``), single problems through
+``allocation_shared.value_and_jacobian`` (result and Jacobian from one program per
+dtype), so each dtype compiles ``solve`` a handful of times for the whole file.
 """
 
 import jax
@@ -19,6 +22,8 @@ from formation.allocation import MIN_TORQUE_ARM_M, default_weights, solve, solve
 from formation.params import paper_thrusters  # noqa: E402
 from formation.thrusters import nominal_wrench_matrix  # noqa: E402
 
+from allocation_shared import F64_OBJECTIVE_FLOOR, F64_OBJECTIVE_RTOL, F64_THRUST_ATOL, solve_padded, value_and_jacobian  # noqa: E402
+
 M = 64
 TMAX_N = 0.7
 #: thrust at a tiny demand, divided by the demand's scale, against the same at a
@@ -29,9 +34,6 @@ ZERO_JACOBIAN_ATOL = {jnp.float64: 1e-9, jnp.float32: 1e-5}
 #: jacobian against central differences, float64, where the active set is fixed.
 JACOBIAN_RTOL = 1e-5
 JACOBIAN_STEP = 1e-6
-#: float64 objectives against piqp (as in test_solver).
-OBJECTIVE_RTOL = 1e-6
-OBJECTIVE_FLOOR = 1e-12
 #: float32: an answer this far (N) from piqp must say it did not converge.
 F32_HARD_THRUST_ATOL = 1e-3
 #: float32: at least this share of hard random layouts converges in the default budget.
@@ -59,7 +61,7 @@ def test_tiny_demands_give_proportional_thrust_in_float32(paper_a):
     direction = np.array([0.3, -0.2, 0.01])
     scales = np.logspace(-29.9, -12.1, M)
     b = jnp.asarray(scales[:, None] * direction, jnp.float32)
-    r = solve(a32, b, 0.0, TMAX_N)
+    r = solve_padded(a32, b, np.zeros(8), np.full(8, TMAX_N), jnp.float32)
     unit = np.asarray(solve(a32, jnp.asarray(1e-3 * direction, jnp.float32), 0.0, TMAX_N).thrust_n, np.float64) / 1e-3
     assert not np.any(r.saturated) and np.all(r.converged)
     per_unit = np.asarray(r.thrust_n, np.float64) / scales[:, None]
@@ -86,10 +88,10 @@ def test_lb_above_ub_is_rejected_or_flagged(paper_a):
     ub[3] = 0.2
     with pytest.raises(ValueError, match=r"lb > ub at index \(3,\)"):
         solve(paper_a, np.array([0.1, 0.0, 0.0]), lb, ub)
-    traced = jax.jit(lambda lo, hi: solve(paper_a, jnp.array([0.1, 0.0, 0.0]), lo, hi))(lb, ub)
+    _, traced = value_and_jacobian(paper_a, np.array([0.1, 0.0, 0.0]), lb, ub)  # traced bounds
     assert not bool(traced.bounds_ok) and not bool(traced.converged)
     assert float(traced.thrust_n[3]) == 0.5  # sits at lb, as documented
-    ok = solve(paper_a, np.array([0.1, 0.0, 0.0]), 0.0, TMAX_N)
+    _, ok = value_and_jacobian(paper_a, np.array([0.1, 0.0, 0.0]), np.zeros(8), np.full(8, TMAX_N))
     assert bool(ok.bounds_ok) and bool(ok.converged)
 
 
@@ -102,7 +104,7 @@ def test_hard_layouts_converge_or_say_so():
     b = np.einsum("mij,mj->mi", a, ub * rng.random((m, n)))
     ref = np.stack([solve_reference(a[i], b[i], lb[i], ub[i]).thrust_n for i in range(m)])
     r64 = solve(a, b, lb, ub)
-    assert np.all(r64.converged) and np.max(np.abs(np.asarray(r64.thrust_n) - ref)) < 1e-6
+    assert np.all(r64.converged) and np.max(np.abs(np.asarray(r64.thrust_n) - ref)) < F64_THRUST_ATOL
     cast = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
     r32 = solve(cast(a), cast(b), cast(lb), cast(ub))
     err = np.max(np.abs(np.asarray(r32.thrust_n, np.float64) - ref), axis=1)
@@ -111,17 +113,16 @@ def test_hard_layouts_converge_or_say_so():
     assert np.mean(conv) >= F32_HARD_CONVERGED_SHARE
 
 
-#: jax.jacobian of the thrust w.r.t. the demand, one problem; shared by the tests
-#: below (one compile per dtype: these two compiles are most of this file's time).
-_jacobian = jax.jit(jax.jacobian(lambda a, b, lb, ub: solve(a, b, lb, ub).thrust_n, argnums=1))
-_solve64 = jax.jit(lambda a, b, lb, ub: solve(a, b, lb, ub).thrust_n)
+# value_and_jacobian (jax.jacobian of the thrust w.r.t. the demand, one problem,
+# with the whole result) serves every single float64 problem of this file: one
+# compile per dtype, most of this file's time.
 
 
 @pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
 def test_jacobian_at_zero_demand_is_finite_and_wrench_follows(paper_a, dtype):
     a = jnp.asarray(paper_a, dtype)
     bound = jnp.zeros(8, dtype)
-    jac = _jacobian(a, jnp.zeros(3, dtype), bound, bound + TMAX_N)
+    jac, _ = value_and_jacobian(a, jnp.zeros(3, dtype), bound, bound + TMAX_N)
     assert np.all(np.isfinite(jac))
     assert np.max(np.abs(np.asarray(a @ jac) - np.eye(3))) < ZERO_JACOBIAN_ATOL[dtype]
 
@@ -137,13 +138,13 @@ def test_jacobian_matches_central_differences(seed, scale):
     lb = np.zeros(8)
     ub = np.full(8, TMAX_N)
     b = scale * (a @ (ub * rng.random(8)))
-    jac = np.asarray(_jacobian(a, b, lb, ub))
+    jac = np.asarray(value_and_jacobian(a, b, lb, ub)[0])
     assert np.all(np.isfinite(jac))
     cols = []
     for e in np.eye(3):
-        hi = np.asarray(_solve64(a, b + JACOBIAN_STEP * e, lb, ub))
-        lo = np.asarray(_solve64(a, b - JACOBIAN_STEP * e, lb, ub))
-        mid = np.asarray(_solve64(a, b, lb, ub))
+        hi = np.asarray(value_and_jacobian(a, b + JACOBIAN_STEP * e, lb, ub)[1].thrust_n)
+        lo = np.asarray(value_and_jacobian(a, b - JACOBIAN_STEP * e, lb, ub)[1].thrust_n)
+        mid = np.asarray(value_and_jacobian(a, b, lb, ub)[1].thrust_n)
         on = lambda x: (x <= lb + 1e-9, x >= ub - 1e-9)  # noqa: E731
         if any(np.any(p != q) or np.any(p != s) for p, q, s in zip(on(hi), on(lo), on(mid))):
             return  # the active set changes within the step: no derivative to compare
@@ -162,12 +163,12 @@ def test_random_layouts_match_piqp_and_certify(seed, scale):
     lb = np.where(rng.random(8) < 0.1, 0.3, 0.0)
     ub = np.where(rng.random(8) < 0.1, lb, TMAX_N)
     b = scale * (a @ (lb + (ub - lb) * rng.random(8)))
-    r = solve(a, b, lb, ub)
+    _, r = value_and_jacobian(a, b, lb, ub)
     ref = solve_reference(a, b, lb, ub)
     w = np.asarray(default_weights(a))
     x, y = np.asarray(r.thrust_n), ref.thrust_n
     for f in (lambda v: np.sum(w * (a @ v - b) ** 2), lambda v: v @ v):
-        assert abs(f(x) - f(y)) <= OBJECTIVE_RTOL * f(y) + OBJECTIVE_FLOOR
+        assert abs(f(x) - f(y)) <= F64_OBJECTIVE_RTOL * f(y) + F64_OBJECTIVE_FLOOR
     assert bool(r.converged) and np.all(x >= lb) and np.all(x <= ub)
 
 
@@ -181,17 +182,18 @@ def test_warm_start_is_never_worse_than_cold(paper_a):
     freq, phase = rng.uniform(0.05, 0.5, (M, 3)), rng.uniform(0, 2 * np.pi, (M, 3))
     amp = rng.uniform(0, 2.0, (M, 3)) * np.array([1, 1, 0.15])
     b = amp * np.sin(2 * np.pi * freq * t[:, None, None] + phase)  # (steps, M, 3)
-    ub = jnp.asarray(np.where(rng.random((M, 8)) < 0.1, 0.0, TMAX_N), jnp.float32)
+    lb = np.zeros(8)
+    ub = np.asarray(jnp.asarray(np.where(rng.random((M, 8)) < 0.1, 0.0, TMAX_N), jnp.float32))
     dual = None
     for k in range(steps):
-        bk = jnp.asarray(b[k], jnp.float32)
-        cold = solve(a32, bk, 0.0, ub)
-        warm = solve(a32, bk, 0.0, ub, dual0=cold.dual if dual is None else dual)
+        bk = np.asarray(jnp.asarray(b[k], jnp.float32))
+        cold = solve_padded(a32, bk, lb, ub, jnp.float32)
+        warm = solve_padded(a32, bk, lb, ub, jnp.float32, dual0=cold.dual if dual is None else dual)
         dual = warm.dual
         ref = np.stack([solve_reference(paper_a, b[k, i], 0.0, np.asarray(ub[i], np.float64)).thrust_n for i in range(0, M, 8)])
         e_cold = np.abs(np.asarray(cold.thrust_n, np.float64)[::8] - ref).max()
         e_warm = np.abs(np.asarray(warm.thrust_n, np.float64)[::8] - ref).max()
         assert e_warm <= e_cold + WARM_ATOL, (k, e_warm, e_cold)
     garbage = jnp.asarray(1e6 * rng.normal(size=(M, 3)), jnp.float32)
-    bad = solve(a32, bk, 0.0, ub, dual0=garbage)
+    bad = solve_padded(a32, bk, lb, ub, jnp.float32, dual0=garbage)
     assert np.max(np.abs(np.asarray(bad.thrust_n) - np.asarray(cold.thrust_n))) <= WARM_ATOL

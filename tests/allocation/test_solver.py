@@ -25,15 +25,15 @@ from formation.allocation.problems import random_problems  # noqa: E402
 from formation.params import paper_thrusters  # noqa: E402
 from formation.thrusters import nominal_wrench_matrix  # noqa: E402
 
+from allocation_shared import BATCH, F64_OBJECTIVE_FLOOR, F64_OBJECTIVE_RTOL, F64_THRUST_ATOL  # noqa: E402
+
 COUNT = 10_000
 SEED = 20240611
-#: float64: reachable demands are met to this (N, N m), and thrusts agree with piqp to it (N).
+#: float64: reachable demands are met to this (N, N m); thrusts agree with piqp to
+#: F64_THRUST_ATOL (allocation_shared).
 F64_WRENCH_ATOL = 1e-6
-F64_THRUST_ATOL = 1e-6
-#: float64, unreachable: both objectives (weighted residual^2, then x'x) match piqp
-#: to this relative error (plus F64_OBJECTIVE_FLOOR absolute, for residuals near 0).
-F64_OBJECTIVE_RTOL = 1e-6
-F64_OBJECTIVE_FLOOR = 1e-12
+#: float64, unreachable: both objectives match piqp to F64_OBJECTIVE_RTOL relative
+#: plus F64_OBJECTIVE_FLOOR absolute (allocation_shared: test_numerics uses them too).
 #: float32 (rounding ~6e-8 relative; the unreachable dual grows to ~rho * distance,
 #: see docs/allocation.md): looser, named separately.
 F32_WRENCH_ATOL = 1e-5
@@ -57,6 +57,8 @@ EDGE_B = np.array(
     ]
 )
 EDGE_FINITE = np.all(np.isfinite(EDGE_B), axis=1)
+# test_numerics pads its batches to this fixture's shape, so they share its compile.
+assert COUNT + len(EDGE_B) == BATCH
 
 
 @pytest.fixture(scope="session")
