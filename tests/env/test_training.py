@@ -91,8 +91,10 @@ def test_ippo_beats_random(small_env, trainers):
     r_trained = float(np.mean(ippo.evaluate(small_env, LONG, params, n_episodes=32, rollout=rollout)["return"]))
     r_random = float(np.mean(ippo.evaluate(small_env, LONG, params, n_episodes=32, mode=ippo.RANDOM, rollout=rollout)["return"]))
     assert r_trained > r_random + MARGIN, (r_trained, r_random)
+    # The learning curve went up too: its last finished episodes against its first
+    # (three each: the first iteration can end one lucky short episode).
     curve = _curve(hist)
-    assert curve[-1] > curve[0] + MARGIN / 2, curve
+    assert np.mean(curve[-3:]) > np.mean(curve[:3]) + MARGIN / 2, curve
 
 
 def test_saved_actor_loads_as_trained_policy(small_env, smoke, tmp_path):
