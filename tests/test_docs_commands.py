@@ -52,7 +52,7 @@ NOT_RUN = {
         "needs the Ray cluster of the lines before",
     "python policies/train_ippo.py": "writes policies/trained/ (the shipped policy); tests/env/test_training.py trains",
     "python policies/train_sb3.py": "writes policies/trained/; tests/env/test_sb3.py runs Stable-Baselines3",
-    "python docs/scripts/env_learning_curve.py": "redraws docs/figures/ from a training history",
+    "python policies/evaluate_trained.py": "rewrites the shipped figures policies/trained/*_eval.json (200 runs); tests/policies loads the actors",
 }
 
 _FENCE = re.compile(r"^```([\w-]*)[^\n]*\n(.*?)^```", re.S | re.M)
