@@ -62,7 +62,8 @@ class SweepResult:
         if not self.runs_computed:
             return "no runs left to fly"
         rate = self.runs_computed / self.fly_s if self.fly_s > 0 else float("nan")
-        return (f"{self.runs_computed} runs flown in {self.fly_s:.1f} s ({rate:.3g} runs/s) "
+        # Fixed-point rate: ``.3g`` would print 1.22e+03 for a fast sweep.
+        return (f"{self.runs_computed} runs flown in {self.fly_s:.1f} s ({rate:.1f} runs/s) "
                 f"after a {self.compile_s:.1f} s compile")
 
 

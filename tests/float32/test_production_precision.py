@@ -32,7 +32,10 @@ def test_bundled_docking_succeeds_in_float32():
     assert np.all(out["phase_status"][out["success"]] == SUCCEEDED)
     for k, v in out.items():
         assert v.dtype in (np.float32, np.int32, np.bool_), (k, v.dtype)
-        if v.dtype == np.float32 and not k.startswith("phase_"):  # phase times are NaN when not reached
+        if k == "min_separation_m":  # (runs, A, A): inf on the diagonal (no pair), as documented
+            eye = np.eye(v.shape[-1], dtype=bool)
+            assert np.all(np.isposinf(v[:, eye])) and np.all(np.isfinite(v[:, ~eye])), k
+        elif v.dtype == np.float32 and not k.startswith("phase_"):  # phase times are NaN when not reached
             assert np.all(np.isfinite(v)), k
 
 

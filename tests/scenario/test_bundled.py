@@ -35,6 +35,8 @@ EXPECTED = {
     "fault_hold_dock_v1": "succeed",
     "docking_low_air_v1": "ground",  # the budget too small, by design
     "goto_v1": "succeed",  # the env's training scenario, flown by its own pose_pd here
+    "pursuit_v1": "succeed",  # the classical pursuer captures the evader (the task's success)
+    "grid16_v1": "succeed",  # sixteen sliders close into a 4 x 4 grid
 }
 SCENARIOS = tuple(n for n in bundled_names() if EXPECTED.get(n) == "succeed")
 
