@@ -36,10 +36,23 @@ from flights import fly  # noqa: E402  (after the x64 flag: it imports the packa
 
 FLOAT32_TIER = Path(__file__).resolve().parent / "float32"
 
+#: The isolated tiers: tests that load torch or start Ray in the test process run
+#: in a child pytest of their own (``tests/test_isolated_tiers.py``), never in the
+#: workers that compile the rest. With torch (imported at collection by these
+#: files) and Ray loaded beside XLA, two runs of the integrated suite each lost
+#: workers to a C++ abort inside JAX's executable serialization (the persistent
+#: compile cache's write); not reproduced alone (docs/performance.md).
+from tiers import ISOLATED, TORCH_FILES  # noqa: E402
+
+collect_ignore = [] if ISOLATED == "torch" else list(TORCH_FILES)
+
 
 def pytest_collection_modifyitems(config, items):
     """Keep each tier in its own process."""
     for item in items:
+        if item.get_closest_marker("ray") is not None and ISOLATED != "ray":
+            item.add_marker(pytest.mark.skip(reason="ray tier: runs in its own process (tests/test_isolated_tiers.py)"))
+            continue
         in_tier = FLOAT32_TIER in Path(str(item.fspath)).resolve().parents
         if X64 and in_tier:
             item.add_marker(pytest.mark.skip(reason="float32 tier: runs with x64 off in its own process (tests/test_float32_tier.py)"))

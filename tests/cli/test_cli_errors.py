@@ -105,6 +105,7 @@ def test_garbled_manifest_names_the_file(tmp_path, capsys):
     assert "not a sweep manifest" in error_line(capsys)
 
 
+@pytest.mark.ray
 def test_ray_address_with_nothing_listening_fails_fast(tmp_path, capsys):
     pytest.importorskip("ray")
     out = tmp_path / "r.parquet"
