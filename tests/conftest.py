@@ -42,7 +42,7 @@ FLOAT32_TIER = Path(__file__).resolve().parent / "float32"
 #: files) and Ray loaded beside XLA, two runs of the integrated suite each lost
 #: workers to a C++ abort inside JAX's executable serialization (the persistent
 #: compile cache's write); not reproduced alone (docs/performance.md).
-from tiers import ISOLATED, TORCH_FILES  # noqa: E402
+from tiers import ISOLATED, MARKED_TIERS, TORCH_FILES  # noqa: E402
 
 collect_ignore = [] if ISOLATED == "torch" else list(TORCH_FILES)
 
@@ -50,8 +50,9 @@ collect_ignore = [] if ISOLATED == "torch" else list(TORCH_FILES)
 def pytest_collection_modifyitems(config, items):
     """Keep each tier in its own process."""
     for item in items:
-        if item.get_closest_marker("ray") is not None and ISOLATED != "ray":
-            item.add_marker(pytest.mark.skip(reason="ray tier: runs in its own process (tests/test_isolated_tiers.py)"))
+        tier = next((m for m in MARKED_TIERS if item.get_closest_marker(m) is not None), None)
+        if tier is not None and ISOLATED != tier:
+            item.add_marker(pytest.mark.skip(reason=f"{tier} tier: runs in its own process (tests/test_isolated_tiers.py)"))
             continue
         in_tier = FLOAT32_TIER in Path(str(item.fspath)).resolve().parents
         if X64 and in_tier:

@@ -76,6 +76,7 @@ def _check_equal(fn):
         np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
 
 
+@pytest.mark.exported
 def test_exported_program_is_stored_reused_and_equal(export_dir):
     """The first call exports and stores the program, the second loads it (the
     file is not written again); both give bit for bit the numbers of
@@ -90,6 +91,7 @@ def test_exported_program_is_stored_reused_and_equal(export_dir):
     assert len(list(export_dir.glob("loop-*.jaxexport"))) == 2
 
 
+@pytest.mark.exported
 def test_unreadable_exported_program_is_exported_again(export_dir):
     cache.exported_jit(_loop, "loop", "config-a", _specs)
     (path,) = export_dir.glob("loop-*.jaxexport")
@@ -105,6 +107,7 @@ def test_without_cache_dir_it_is_plain_jit(monkeypatch):
     _check_equal(cache.exported_jit(_loop, "loop", "config-a", lambda: pytest.fail("exported without a cache")))
 
 
+@pytest.mark.exported
 def test_description_with_an_address_is_not_stored(export_dir):
     static = f"config {object()!r}"  # '<object object at 0x...>': new in every process
     _check_equal(cache.exported_jit(_loop, "loop", static, lambda: pytest.fail("exported an unrepeatable key")))

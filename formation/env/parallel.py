@@ -38,7 +38,6 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from formation.cache import exported_jit
 from formation.env import actions as act_mod
 from formation.env import render as render_mod
 from formation.env.actions import N_MOTIONS
@@ -76,8 +75,8 @@ def kernels(core: FormationEnv):
     inside the kernel (``lax.cond``: the allocator runs only in the wrench
     mode), so every action mode shares the one compiled kernel.
 
-    ``reset`` and ``step`` are traced once per configuration and kept on disk
-    (:func:`formation.cache.exported_jit`): a new process loads them untraced.
+    ``reset`` and ``step`` are jitted once per configuration per process (XLA's
+    persistent cache keeps the compiled code).
 
     Returns:
         ``(reset(key) -> (key, buffers, obs), step(key, buffers, wrench, duty,
@@ -109,10 +108,14 @@ def kernels(core: FormationEnv):
         buffers = jax.eval_shape(packer().pack, example())
         return key, buffers, spec((a, 3), jnp.float32), spec((a, n), jnp.float32), spec((), jnp.bool_)
 
-    # Traced and lowered once per configuration and kept on disk (formation.cache).
-    static = repr(core)
-    reset_fn = exported_jit(reset, "env_reset", static, lambda: (jax.eval_shape(jax.random.PRNGKey, 0),))
-    step_fn = exported_jit(step, "env_step", static, step_specs)
+    # Plain jit (XLA's persistent cache still holds the compiled code). Not
+    # formation.cache.exported_jit for now: integrated suite runs aborted inside
+    # XLA:CPU's executable (de)serialization of programs loaded through
+    # jax.export (docs/performance.md, "Isolated test tiers"); until that is
+    # understood the adapter traces in every process.
+    del step_specs
+    reset_fn = jax.jit(reset)
+    step_fn = jax.jit(step)
     unpack = jax.jit(lambda buffers: packer().unpack(buffers))
     return reset_fn, step_fn, unpack
 
