@@ -15,6 +15,11 @@ Promises:
   every observation lies in; ``state()`` is the global state
   (``FormationEnv.state_vector``) in ``state_space``.
 * ``metadata["name"]`` is the scenario's versioned name.
+* Gymnax-style :class:`~formation.env.params.EnvParams` (reward weights,
+  dispersion and noise scales) are traced arguments of the kernels: given
+  at construction (``params=``) or to ``reset(options={"params": ...})``
+  (from that episode on), any values run through the one compiled kernel.
+  Without them the env flies its static configuration, as before.
 * Agents that terminate (grounded, lost off a drop edge, timeline finished)
   or are truncated (the scenario's duration, ``max_cycles``) get their last
   observation, reward and flag, and leave ``agents`` on that step.
@@ -45,6 +50,7 @@ from formation.env.config import make_config
 from formation.env.functional import FormationEnv
 from formation.env.live import log_live
 from formation.env.packing import Packer
+from formation.env.params import EnvParams
 from formation.thrusters import motion_masks
 
 RENDER_MODES = ("rgb_array", "human")
@@ -78,25 +84,28 @@ def kernels(core: FormationEnv):
     ``reset`` and ``step`` are jitted once per configuration per process (XLA's
     persistent cache keeps the compiled code).
 
+    Both take the env's :class:`~formation.env.params.EnvParams` (traced:
+    any values, one compile; the adapter passes its own, ``params=``).
+
     Returns:
-        ``(reset(key) -> (key, buffers, obs), step(key, buffers, wrench, duty,
-        use_wrench) -> (key, buffers, flat), unpack(buffers) -> EnvState)``.
+        ``(reset(key, params) -> (key, buffers, obs), step(key, buffers, wrench,
+        duty, use_wrench, params) -> (key, buffers, flat), unpack(buffers) -> EnvState)``.
     """
     # The packed layout needs a trace of reset: built on first use only, so a
     # warm start that loads both programs from disk traces nothing.
     example = functools.cache(lambda: jax.eval_shape(core.reset, jax.random.PRNGKey(0))[1])
     packer = functools.cache(lambda: Packer(example()))
 
-    def reset(key):
+    def reset(key, params):
         key, use = jax.random.split(key)
-        obs, state = core.reset(use)
+        obs, state = core.reset(use, params)
         return key, packer().pack(state), obs
 
-    def step(key, buffers, wrench, duty, use_wrench):
+    def step(key, buffers, wrench, duty, use_wrench, params):
         key, use = jax.random.split(key)
         state = packer().unpack(buffers)
         mag, sat = act_mod.thrust_command(state.world_params, wrench, duty, use_wrench, state.done)
-        obs, state, rew, term, trunc, info = core.step_command(use, state, mag, sat)
+        obs, state, rew, term, trunc, info = core.step_command(use, state, mag, sat, params)
         f32 = lambda x: jnp.ravel(jnp.asarray(x, jnp.float32))  # noqa: E731
         parts = [obs, rew, term, trunc] + [info[k] for k in AGENT_INFO] + [info[k] for k in COMMON_INFO]
         return key, packer().pack(state), jnp.concatenate([f32(p) for p in parts])
@@ -106,7 +115,8 @@ def kernels(core: FormationEnv):
         a, n = core.n_agents, core.n_thrusters
         key = jax.eval_shape(jax.random.PRNGKey, 0)
         buffers = jax.eval_shape(packer().pack, example())
-        return key, buffers, spec((a, 3), jnp.float32), spec((a, n), jnp.float32), spec((), jnp.bool_)
+        params = jax.eval_shape(core.default_params)
+        return key, buffers, spec((a, 3), jnp.float32), spec((a, n), jnp.float32), spec((), jnp.bool_), params
 
     # Plain jit (XLA's persistent cache still holds the compiled code). Not
     # formation.cache.exported_jit for now: integrated suite runs aborted inside
@@ -153,6 +163,11 @@ class FormationParallelEnv(ParallelEnv):
         render_width_px: width of ``rgb_array`` images.
         render_path: in ``human`` mode, write the rerun stream to this .rrd
             instead of spawning a viewer.
+        params: traced env parameters (no recompile): an
+            :class:`~formation.env.params.EnvParams`, or a dict of changes to
+            the defaults by field name (``{"air_cost_per_g": 1.0,
+            "initial_dispersion": 0.5}``, :meth:`FormationEnv.default_params`).
+            ``reset(options={"params": ...})`` replaces them.
         **options: :func:`formation.env.config.make_config` options
             (``action_mode``, ``max_steps``, reward weights, ``dtype``).
     """
@@ -167,12 +182,19 @@ class FormationParallelEnv(ParallelEnv):
         max_cycles: int | None = None,
         render_width_px: int = 400,
         render_path: str | None = None,
+        params=None,
         **options,
     ) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
         self._init_args = dict(
-            scenario=scenario, render_mode=render_mode, max_cycles=max_cycles, render_width_px=render_width_px, render_path=render_path, **options
+            scenario=scenario,
+            render_mode=render_mode,
+            max_cycles=max_cycles,
+            render_width_px=render_width_px,
+            render_path=render_path,
+            params=params,
+            **options,
         )
         self.fenv = FormationEnv(scenario, make_config(**options))
         self.scenario = self.fenv.scenario
@@ -192,6 +214,7 @@ class FormationParallelEnv(ParallelEnv):
         core = dataclasses.replace(self.fenv, config=dataclasses.replace(self.fenv.config, action_mode="duty"))
         self._core = core
         self._reset_fn, self._step_fn, self._unpack = kernels(core)
+        self.params = self._check_params(params)
         a, n = len(self.possible_agents), self.fenv.n_thrusters
         self._mode = self.fenv.config.action_mode
         self._motion_duty = motion_masks(n).astype(np.float32)
@@ -208,11 +231,30 @@ class FormationParallelEnv(ParallelEnv):
     # Pickling (SuperSuit copies envs with cloudpickle): rebuild from the
     # constructor's arguments, so the compiled kernels are shared, not copied.
     def __getstate__(self):
-        return {"init_args": self._init_args, "max_cycles": self.max_cycles}
+        return {"init_args": self._init_args, "max_cycles": self.max_cycles, "params": jax.device_get(self.params)}
 
     def __setstate__(self, state):
         self.__init__(**state["init_args"])
         self.max_cycles = state["max_cycles"]
+        self.params = self._check_params(state["params"])
+
+    # --- parameters -----------------------------------------------------------
+    def _check_params(self, params) -> EnvParams:
+        """``params`` (``None``, a dict of changes or an ``EnvParams``) as the
+        kernels' ``EnvParams``: the default's structure, its dtype, every leaf
+        a scalar (so a new value never changes the traced signature)."""
+        base = self._core.default_params()
+        if params is None:
+            return base
+        if isinstance(params, dict):
+            return self._core.default_params(**params)
+        if not isinstance(params, EnvParams):
+            raise TypeError(f"params must be None, a dict of changes or an EnvParams, got {type(params).__name__}")
+        dtype = self.fenv.dtype
+        for path, leaf in jax.tree_util.tree_leaves_with_path(params):
+            if np.shape(leaf) != ():
+                raise ValueError(f"params{jax.tree_util.keystr(path)} must be a scalar (one environment), got shape {np.shape(leaf)}")
+        return jax.tree.map(lambda x: jnp.asarray(x, dtype), params)
 
     # --- spaces ---------------------------------------------------------------
     def _make_action_space(self):
@@ -246,12 +288,20 @@ class FormationParallelEnv(ParallelEnv):
 
     # --- episode --------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Start an episode; returns ``(observations, infos)``."""
+        """Start an episode; returns ``(observations, infos)``.
+
+        ``options={"params": p}`` sets the env parameters (as ``params=`` of
+        the constructor) for this episode and the next ones."""
+        unknown = set(options or {}) - {"params"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: ['params']")
+        if options and "params" in options:
+            self.params = self._check_params(options["params"])
         if seed is not None:
             self._key = jax.random.PRNGKey(seed)
             for i, a in enumerate(self.possible_agents):
                 self._act_spaces[a].seed(seed + i)
-        self._key, self._state, obs = self._reset_fn(self._key)
+        self._key, self._state, obs = self._reset_fn(self._key, self.params)
         self.agents = list(self.possible_agents)
         self._cycles = 0
         self._host_prev = self._host = None
@@ -286,7 +336,7 @@ class FormationParallelEnv(ParallelEnv):
             for i, act in given:
                 duty[i] = self._motion_duty[int(act)]
         prev = self.host() if self.render_mode == "human" else None
-        self._key, self._state, flat = self._step_fn(self._key, self._state, wrench, duty, self._use_wrench)
+        self._key, self._state, flat = self._step_fn(self._key, self._state, wrench, duty, self._use_wrench, self.params)
         self._cycles += 1
         obs, rew, term, trunc, per_agent, common = unflatten_outputs(np.array(flat), len(self.possible_agents), self.fenv.obs_size)
         if self.max_cycles is not None and self._cycles >= self.max_cycles:

@@ -1,9 +1,13 @@
 """Gymnax-style env parameters (``formation/env/params.py``): the defaults fly
 exactly as the static configuration; a sweep over reward weights, dispersion
 and noise scales runs through one compiled function (traces counted) and
-changes what it should; ``vmap`` over a batch of parameters."""
+changes what it should; ``vmap`` over a batch of parameters; the PettingZoo
+adapter takes them at construction and through ``reset(options=...)``
+without a new trace."""
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -11,7 +15,9 @@ import numpy as np
 import pytest
 
 from formation.env import AutoReset, EnvParams, FormationEnv, make_config
+from formation.env import parallel
 from formation.env.params import default_params
+from env_case import SMALL, fresh
 
 #: Steps of the swept episode (enough for the reward and the noise to act).
 STEPS = 6
@@ -100,3 +106,61 @@ def test_vmap_over_a_batch_of_params(env, swept):
 def test_unknown_param_is_rejected():
     with pytest.raises(ValueError, match="unknown env parameters.*air_cost_per_g"):
         default_params(make_config(), air_cost=1.0)
+
+
+#: Control steps of the adapter's episodes (air is drawn from the first).
+ADAPTER_STEPS = 3
+
+
+def _adapter_episode(env, seed, options=None):
+    obs0, _ = env.reset(seed=seed, options=options)
+    act = {a: np.array([0.3, 0.0, 0.0], np.float32) for a in env.possible_agents}
+    rewards, obs = [], []
+    for _ in range(ADAPTER_STEPS):
+        o, r, *_ = env.step(act)
+        rewards.append([r[a] for a in env.possible_agents])
+        obs.append([o[a] for a in env.possible_agents])
+    return np.asarray([obs0[a] for a in env.possible_agents]), np.asarray(rewards), np.asarray(obs)
+
+
+def test_adapter_params_act_without_a_new_trace(monkeypatch):
+    """Params given to the constructor or to ``reset(options=...)`` change the
+    reward (a dearer gram of air) or the start (no dispersion) through the one
+    traced kernel: the step's Python body is traced once (counted in it)."""
+    traces = []
+    step_command = FormationEnv.step_command
+
+    def counted(self, *args, **kwargs):
+        traces.append(1)  # runs at trace time only (inside jax.jit)
+        return step_command(self, *args, **kwargs)
+
+    monkeypatch.setattr(FormationEnv, "step_command", counted)
+    # Fresh kernels for this test (the session's cached ones were traced before the patch).
+    monkeypatch.setattr(parallel, "kernels", functools.lru_cache()(parallel.kernels.__wrapped__))
+    env = fresh(SMALL)
+    obs0, rew, obs = _adapter_episode(env, seed=3)
+    dear = {"air_cost_per_g": 5.0}
+    obs0_d, rew_d, obs_d = _adapter_episode(env, seed=3, options={"params": dear})
+    assert np.all(rew_d < rew)  # the weight acts ...
+    np.testing.assert_array_equal(obs_d, obs)  # ... and nothing else changed
+    _, rew_c, _ = _adapter_episode(fresh(SMALL, params=dear), seed=3)
+    np.testing.assert_array_equal(rew_c, rew_d)  # the constructor's params are the same params
+    _, rew_again, _ = _adapter_episode(env, seed=3)  # reset options persist ...
+    np.testing.assert_array_equal(rew_again, rew_d)
+    # ... until replaced, here by a full EnvParams.
+    obs0_n, _, _ = _adapter_episode(env, seed=3, options={"params": env.fenv.default_params(initial_dispersion=0.0)})
+    assert not np.array_equal(obs0_n, obs0)  # the dispersion scale acts on the start
+    assert len(traces) == 1, f"{len(traces)} traces of the adapter's step"
+
+
+def test_adapter_rejects_bad_params():
+    env = fresh(SMALL)
+    with pytest.raises(ValueError, match="unknown env parameters.*air_cost_per_g"):
+        env.reset(options={"params": {"air_cost": 1.0}})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(options={"parms": {}})
+    with pytest.raises(TypeError, match="params must be"):
+        fresh(SMALL, params=1.0)
+    batch = jax.vmap(lambda c: env.fenv.default_params(air_cost_per_g=c))(jnp.zeros(2))
+    with pytest.raises(ValueError, match=r"params.*must be a scalar"):
+        env.reset(options={"params": batch})
