@@ -22,7 +22,13 @@ call per step for every environment) against SuperSuit's vectorization of
 the PettingZoo env (``policies/train_sb3.make_vec_env``: one adapter step per
 copy). Agent-steps/s of the bare vector env (random actions, after a warm-up)
 and of SB3 PPO learning through it (``--sb3-ppo-steps`` timesteps, rollout and
-update included), and the ratio. Timings never asserted (tests don't).
+update included), and the ratio. Both paths run the same PPO configuration
+(``--sb3-n-steps``, ``--sb3-batch``, ``--sb3-epochs``; SB3's ``MlpPolicy``)
+with the same torch thread count (``--torch-threads``, default 1: on a shared
+2-core machine torch's two intra-op threads wait on each other at every op,
+which made each small matmul take milliseconds; ``docs/env.md``, "SB3
+benchmark"). The PPO column's update share is printed beside it. Timings never
+asserted (tests don't).
 """
 
 from __future__ import annotations
@@ -150,19 +156,29 @@ def _time_vec(vec, n_steps: int) -> float:
     return vec.num_envs * n_steps / (time.perf_counter() - t0)
 
 
-def _time_ppo(vec, timesteps: int, n_steps: int) -> float:
-    """Agent-steps/s of SB3 PPO learning through ``vec`` (after one warm-up rollout)."""
+def _time_ppo(vec, timesteps: int, ppo: dict) -> tuple[float, float]:
+    """Agent-steps/s of SB3 PPO learning through ``vec`` (after one warm-up
+    rollout and update), and the share of that time spent in PPO's update."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor
 
-    model = PPO("MlpPolicy", VecMonitor(vec), n_steps=n_steps, batch_size=256, n_epochs=2, verbose=0, device="cpu")  # no seed: SuperSuit's ConcatVecEnv has no seed()
-    model.learn(total_timesteps=n_steps * vec.num_envs)  # compile, warm up
+    model = PPO("MlpPolicy", VecMonitor(vec), verbose=0, device="cpu", **ppo)  # no seed: SuperSuit's ConcatVecEnv has no seed()
+    model.learn(total_timesteps=ppo["n_steps"] * vec.num_envs)  # compile, warm up
+    train, spent = model.train, [0.0]
+
+    def timed_train():
+        t0 = time.perf_counter()
+        train()
+        spent[0] += time.perf_counter() - t0
+
+    model.train = timed_train
     t0 = time.perf_counter()
     model.learn(total_timesteps=timesteps, reset_num_timesteps=False)
-    return timesteps / (time.perf_counter() - t0)
+    dt = time.perf_counter() - t0
+    return timesteps / dt, spent[0] / dt
 
 
-def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: int) -> list[tuple[str, int, float, float]]:
+def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: int, ppo: dict) -> list[tuple[str, int, float, float, float]]:
     from formation.env.sb3_vec import FormationVecEnv
     from policies.train_sb3 import make_vec_env
 
@@ -174,8 +190,8 @@ def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: in
         vec = make()
         steps = n_steps if "Formation" in name else max(n_steps // 10, 20)
         env_rate = _time_vec(vec, steps)
-        ppo_rate = _time_ppo(vec, ppo_steps, 32) if ppo_steps else float("nan")
-        rows.append((name, vec.num_envs, env_rate, ppo_rate))
+        ppo_rate, update_share = _time_ppo(vec, ppo_steps, ppo) if ppo_steps else (float("nan"), float("nan"))
+        rows.append((name, vec.num_envs, env_rate, ppo_rate, update_share))
         vec.close()
     return rows
 
@@ -196,6 +212,10 @@ def main(argv=None) -> int:
     p.add_argument("--sb3-envs", type=int, default=64, help="environments in each vector env (x agents = sub-environments)")
     p.add_argument("--sb3-steps", type=int, default=50, help="vector-env steps timed (SuperSuit: a tenth, at least 20)")
     p.add_argument("--sb3-ppo-steps", type=int, default=0, help="PPO timesteps timed per path (0: skip the PPO column)")
+    p.add_argument("--sb3-n-steps", type=int, default=32, help="PPO n_steps (rollout length per sub-environment), both paths")
+    p.add_argument("--sb3-batch", type=int, default=256, help="PPO batch_size, both paths")
+    p.add_argument("--sb3-epochs", type=int, default=2, help="PPO n_epochs, both paths")
+    p.add_argument("--torch-threads", type=int, default=1, help="torch.set_num_threads for both paths (0: torch's default)")
     args = p.parse_args(argv)
 
     import jax
@@ -215,12 +235,18 @@ def main(argv=None) -> int:
         for b, es, ags, comp in rows:
             print(f"{b:6d} {es:12.0f} {ags:14.0f} {ags * 50:17.3g} {comp:10.1f}")
     if args.sb3:
-        rows = bench_sb3(args.sb3_scenario, args.sb3_mode, args.sb3_envs, args.sb3_steps, args.sb3_ppo_steps)
+        import torch
+
+        if args.torch_threads:
+            torch.set_num_threads(args.torch_threads)
+        ppo = {"n_steps": args.sb3_n_steps, "batch_size": args.sb3_batch, "n_epochs": args.sb3_epochs}
+        rows = bench_sb3(args.sb3_scenario, args.sb3_mode, args.sb3_envs, args.sb3_steps, args.sb3_ppo_steps, ppo)
         print(f"\nSB3 vector envs ({args.sb3_scenario}, {args.sb3_mode} mode, {args.sb3_envs} environments), agent-steps/s, same run")
-        print(f"{'vector env':46s} {'sub-envs':>8s} {'env step':>10s} {'PPO learn':>10s}")
-        for name, n, env_rate, ppo_rate in rows:
-            print(f"{name:46s} {n:8d} {env_rate:10.0f} {ppo_rate:10.0f}")
-        (_, _, e0, p0), (_, _, e1, p1) = rows
+        print(f"PPO (both paths): MlpPolicy, {ppo}, {args.sb3_ppo_steps} timesteps timed; torch threads {torch.get_num_threads()}")
+        print(f"{'vector env':46s} {'sub-envs':>8s} {'env step':>10s} {'PPO learn':>10s} {'update share':>13s}")
+        for name, n, env_rate, ppo_rate, share in rows:
+            print(f"{name:46s} {n:8d} {env_rate:10.0f} {ppo_rate:10.0f} {share:13.0%}")
+        (_, _, e0, p0, _), (_, _, e1, p1, _) = rows
         print(f"{'ratio (batched / SuperSuit)':46s} {'':8s} {e1 / e0:9.1f}x {p1 / p0:9.1f}x")
     return 0
 
