@@ -20,7 +20,10 @@ All of it is written for one environment (``A`` agents) and is jittable and
 
 Every task fails a phase whose participant grounds (its tank fell below the
 bearing set point) or is lost off a drop edge: the air budget is part of every
-outcome (:func:`budget_failure`).
+outcome (:func:`budget_failure`). The ``rendezvous``, ``formation``, ``fly``
+and ``docking`` tasks take ``agent_failure = "leave"`` instead
+(:func:`parse_agent_failure`): the failed participant leaves and the phase
+goes on with the others, by each task's rule (``docs/scenarios.md``).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from typing import Any, Callable
 
 import jax.numpy as jnp
 
+from formation.errors import string
 from formation.pytree import pytree_dataclass
 
 
@@ -178,6 +182,12 @@ def participants_mask(agents: tuple[int, ...], n_agents: int) -> jnp.ndarray:
 #: (``docs/env.md``, "Agent removal"): ``team`` fails the phase; ``leave``
 #: removes the agent and the others go on.
 AGENT_FAILURE_MODES = ("team", "leave")
+
+
+def parse_agent_failure(where, raw: dict) -> str:
+    """The phase's ``agent_failure`` field (one of :data:`AGENT_FAILURE_MODES`,
+    default ``"team"``: every file without it keeps its meaning)."""
+    return string(where.key("agent_failure"), raw.get("agent_failure", "team"), choices=AGENT_FAILURE_MODES)
 
 
 def alive(world_state) -> jnp.ndarray:

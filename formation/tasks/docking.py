@@ -21,7 +21,8 @@ target's, rotation included (``v + omega x r_port`` of each),
 ``<= lateral_speed_tol_m_s``; the relative yaw rate ``<= rate_tol_deg_s``
 (each the larger of the step's start and end, as the centres' speed). Any
 other contact is a *hard dock* failure. A grounded or lost participant fails
-the phase.
+the phase; with ``agent_failure = "leave"`` only the chaser's or the target's
+does (a dock needs both), and any other participant leaves.
 
 The chaser-target touch of a successful dock is the capture
 (``Task.capture``): no contact event and no collision
@@ -46,7 +47,7 @@ import jax.numpy as jnp
 from formation import dynamics
 from formation.pytree import pytree_dataclass
 from formation.errors import Where, boolean, check_table, number
-from formation.tasks.base import Failure, TaskStep, Task, budget_failure, combine_failure, hold_context, team_reward
+from formation.tasks.base import Failure, TaskStep, Task, budget_failure, combine_failure, hold_context, parse_agent_failure, team_reward
 from formation.tasks.common import agent_index
 from formation.world.sensing import wrap_angle
 
@@ -64,6 +65,7 @@ FIELDS = (
     "lateral_speed_tol_m_s",
     "rate_tol_deg_s",
     "latch",
+    "agent_failure",
 )
 
 
@@ -95,6 +97,7 @@ class DockingCriteria:
     lateral_speed_tol_m_s: float = math.inf
     rate_tol_rad_s: float = math.inf
     latch: bool = False
+    agent_failure: str = "team"
 
 
 @pytree_dataclass
@@ -132,6 +135,7 @@ def parse(where: Where, raw: dict, ctx, agents):
         lateral_speed_tol_m_s=_tol(where, raw, "lateral_speed_tol_m_s"),
         rate_tol_rad_s=math.radians(_tol(where, raw, "rate_tol_deg_s")),
         latch=boolean(where.key("latch"), raw.get("latch", False)),
+        agent_failure=parse_agent_failure(where, raw),
     )
 
 
@@ -213,6 +217,8 @@ def step(c, ts, wp, ws, events, phase_time_s):
     )
     success = contact & within
     hard = jnp.where(contact & ~within, int(Failure.HARD_DOCK), 0)
+    if c.agent_failure == "leave":  # the pair fails the dock; a bystander leaves
+        mask = (jnp.arange(a) == c.chaser) | (jnp.arange(a) == c.target)
     failure = combine_failure(budget_failure(ws, mask), hard)
     rew = -(dist / ts.initial_distance_m) - jnp.abs(angle) / math.pi
     rew = rew + jnp.where(success, 10.0, 0.0) - jnp.where(failure != 0, 10.0, 0.0)

@@ -5,6 +5,9 @@
 grounded or lost (a slider leaving the table over a drop edge is lost) and, if
 ``allow_edge_contact = false``, none touching a bumper, and, if
 ``allow_collisions = false``, no collision between participants.
+With ``agent_failure = "leave"`` a participant that grounds or is lost
+leaves instead (the edge and collision rules and the metric are then over
+the ones left): the phase fails only when none is left.
 Metrics: ``min_edge_distance_m`` (closest approach of a disc rim to an edge).
 Reward: ``+0.01`` per step flown, ``-10`` on failure.
 
@@ -24,9 +27,9 @@ import jax.numpy as jnp
 from formation import air as air_model
 from formation.pytree import pytree_dataclass
 from formation.errors import Where, boolean, check_table, number
-from formation.tasks.base import Failure, TaskStep, Task, budget_failure, combine_failure, hold_context, team_reward
+from formation.tasks.base import Failure, TaskStep, Task, alive, budget_failure, combine_failure, hold_context, parse_agent_failure, team_reward
 
-FLY_FIELDS = ("duration_s", "allow_edge_contact", "allow_collisions")
+FLY_FIELDS = ("duration_s", "allow_edge_contact", "allow_collisions", "agent_failure")
 FLIGHT_TIME_FIELDS = ("min_flight_s", "max_flight_s")
 
 
@@ -36,6 +39,7 @@ class FlyCriteria:
     duration_s: float
     allow_edge_contact: bool
     allow_collisions: bool
+    agent_failure: str = "team"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,17 +73,20 @@ def parse_fly(where: Where, raw: dict, ctx, agents):
         duration_s=number(where.key("duration_s"), raw["duration_s"], lo=0.0, lo_open=True),
         allow_edge_contact=boolean(where.key("allow_edge_contact"), raw.get("allow_edge_contact", True)),
         allow_collisions=boolean(where.key("allow_collisions"), raw.get("allow_collisions", True)),
+        agent_failure=parse_agent_failure(where, raw),
     )
 
 
 def step_fly(c, ts, wp, ws, events, phase_time_s):
     s = ws.sliders.state
     a = s.shape[0]
-    mask = _mask(c.agents, a)
+    participants = _mask(c.agents, a)
+    leave = c.agent_failure == "leave"
+    mask = participants & alive(ws) if leave else participants  # the ones who left are not judged
     edge = jnp.where((not c.allow_edge_contact) & jnp.any(events.edge_hit & mask), int(Failure.EDGE_CONTACT), 0)
     pair = mask[:, None] & mask[None, :]
     coll = jnp.where((not c.allow_collisions) & jnp.any(events.collided_with & pair), int(Failure.COLLISION), 0)
-    failure = combine_failure(budget_failure(ws, mask), edge, coll)
+    failure = combine_failure(budget_failure(ws, participants, leave=leave, min_left=1), edge, coll)
     success = phase_time_s >= c.duration_s - 1e-6
     r = wp.slider.platform.radius_m
     gap = jnp.minimum(s[:, :2] - r[:, None], wp.table.size_m - r[:, None] - s[:, :2])

@@ -21,7 +21,11 @@ followers'; the leader flies the frame's heading).
 Metrics: ``rms_error_m`` = sqrt(mean |p_i - d_i|^2) over the participants
 (the leader excluded in leader mode) and ``max_error_m``. Success:
 ``rms_error_m <= rms_limit_m`` held for ``hold_s`` (and, with a path, the
-path flown to its end). Failure: a participant grounds or is lost.
+path flown to its end). Failure: a participant grounds or is lost
+(``agent_failure = "team"``, the default), or, with ``agent_failure =
+"leave"``, the failed participant leaves and the others keep their slots (the
+metrics are over the ones left): the phase fails only when the leader fails
+(its pose is the frame) or no participant whose error counts is left.
 
 Reward (team, per step): ``-(rms_error / rms_limit)``, ``+10`` on success,
 ``-10`` on failure.
@@ -37,7 +41,7 @@ import jax.numpy as jnp
 from formation import dynamics
 from formation.pytree import pytree_dataclass
 from formation.errors import Where, array, check_table, number, string
-from formation.tasks.base import TaskStep, Task, budget_failure, hold_context, team_reward
+from formation.tasks.base import TaskStep, Task, alive, budget_failure, combine_failure, hold_context, parse_agent_failure, team_reward
 from formation.tasks.common import agent_index
 from formation.tasks.paths import HEADING_MODES, Path, evaluate, parse_path, total_duration
 
@@ -54,6 +58,7 @@ FIELDS = (
     "hold_s",
     "path",
     "path_heading",
+    "agent_failure",
 )
 
 
@@ -71,6 +76,7 @@ class FormationCriteria:
     rms_limit_m: float
     hold_s: float
     path: Path | None = None
+    agent_failure: str = "team"
 
 
 @pytree_dataclass
@@ -140,6 +146,7 @@ def parse(where: Where, raw: dict, ctx, agents):
         heading_rad=math.radians(number(where.key("heading_deg"), raw.get("heading_deg", 0.0))),
         rms_limit_m=number(where.key("rms_limit_m"), raw["rms_limit_m"], lo=0.0, lo_open=True),
         hold_s=number(where.key("hold_s"), raw.get("hold_s", 0.0), lo=0.0),
+        agent_failure=parse_agent_failure(where, raw),
     )
 
 
@@ -204,9 +211,10 @@ def step(c, ts, wp, ws, events, phase_time_s):
     s = ws.sliders.state
     a = s.shape[0]
     d = slots(c, ws, phase_time_s, ts.start_pose)[0]
-    m = _error_mask(c, a)
+    leave = c.agent_failure == "leave"
+    m = _error_mask(c, a) & alive(ws) if leave else _error_mask(c, a)  # the ones who left keep no slot
     err2 = jnp.where(m, jnp.sum((s[:, :2] - d) ** 2, axis=-1), 0.0)
-    rms = jnp.sqrt(jnp.sum(err2) / max(1, sum(1 for i in range(a) if (i in c.agents and i != c.leader))))
+    rms = jnp.sqrt(jnp.sum(err2) / jnp.maximum(jnp.sum(m), 1))
     mx = jnp.sqrt(jnp.max(err2))
     ok = rms <= c.rms_limit_m
     held = jnp.where(ok, ts.held_s + wp.slider.timing.control_dt_s, 0.0)
@@ -214,7 +222,11 @@ def step(c, ts, wp, ws, events, phase_time_s):
     if c.path is not None:
         success = success & (phase_time_s >= total_duration(c.path, ts.start_pose) - 1e-6)
     mask = jnp.asarray([i in c.agents for i in range(a)], bool)
-    failure = budget_failure(ws, mask)
+    if leave:  # the leader carries the frame: its failure is the team's
+        lead = jnp.arange(a) == c.leader
+        failure = combine_failure(budget_failure(ws, lead), budget_failure(ws, _error_mask(c, a), leave=True, min_left=1))
+    else:
+        failure = budget_failure(ws, mask)
     r = -(rms / c.rms_limit_m) + jnp.where(success, 10.0, 0.0) - jnp.where(failure != 0, 10.0, 0.0)
     return ts.replace(held_s=held), TaskStep(
         success=success, failure=failure, reward=team_reward(r, a), metrics={"rms_error_m": rms, "max_error_m": mx}

@@ -22,8 +22,8 @@ import jax.numpy as jnp
 
 from formation import dynamics
 from formation.pytree import pytree_dataclass
-from formation.errors import Where, check_table, number, string
-from formation.tasks.base import AGENT_FAILURE_MODES, Failure, TaskStep, Task, alive, budget_failure, hold_context, team_reward
+from formation.errors import Where, check_table, number
+from formation.tasks.base import Failure, TaskStep, Task, alive, budget_failure, hold_context, parse_agent_failure, team_reward
 
 FIELDS = ("radius_m", "max_rel_speed_m_s", "hold_s", "agent_failure")
 #: A rendezvous needs two participants: under ``agent_failure = "leave"`` it fails below that.
@@ -54,12 +54,8 @@ def parse(where: Where, raw: dict, ctx, agents):
         radius_m=number(where.key("radius_m"), raw["radius_m"], lo=0.0, lo_open=True),
         max_rel_speed_m_s=number(where.key("max_rel_speed_m_s"), raw.get("max_rel_speed_m_s", 0.02), lo=0.0, lo_open=True),
         hold_s=number(where.key("hold_s"), raw.get("hold_s", 0.0), lo=0.0),
-        agent_failure=_agent_failure(where.key("agent_failure"), raw.get("agent_failure", "team")),
+        agent_failure=parse_agent_failure(where, raw),
     )
-
-
-def _agent_failure(where: Where, raw) -> str:
-    return string(where, raw, choices=AGENT_FAILURE_MODES)
 
 
 def _mask(c, a):

@@ -85,3 +85,89 @@ def test_leave_mode_the_failed_agent_leaves_and_the_others_go_on(leave):
 def test_bad_agent_failure_mode_is_rejected():
     with pytest.raises(ScenarioError, match="agent_failure.*must be one of: team, leave"):
         loads(TOML.format(mode="scatter"))
+
+
+# --- agent_failure = "leave" in the other tasks (task-level: hand-made world
+# states, no env compile) ------------------------------------------------------
+
+#: Three sliders resting in a row, 0.6 m apart (float32, full tanks).
+ROW = [[1.0, 2.0, 0, 0, 0, 0], [1.6, 2.0, 0, 0, 0, 0], [2.2, 2.0, 0, 0, 0, 0]]
+AGENTS3 = "\n".join(f'[[agents]]\nname = "{n}"\nposition_m = [{x}, 2.0]' for n, x in (("a", 1.0), ("b", 1.6), ("c", 2.2)))
+
+
+def _phase(phase: str):
+    return loads(f'name = "leave_t_v1"\nduration_s = 10.0\n{AGENTS3}\n[[phases]]\n{phase}\n').phases[0]
+
+
+def _grounded(*who):
+    """World params and a state of ROW with the agents ``who`` grounded."""
+    import jax.numpy as jnp
+
+    from formation.world import default_world_params, initial_world_state
+
+    wp = default_world_params(3, jnp.float32)
+    ws = initial_world_state(wp, jnp.asarray(ROW, jnp.float32), 200.0)
+    return wp, ws.replace(sliders=ws.sliders.replace(grounded=jnp.asarray([i in who for i in range(3)])))
+
+
+def _judge(phase: str, mode: str, *who, t=1.0):
+    """``(failure code, metrics)`` of the phase's first step with ``who`` grounded."""
+    import jax.numpy as jnp
+
+    from formation.tasks import TASKS
+    from formation.world import StepEvents
+
+    ph = _phase(f'{phase}\nagent_failure = "{mode}"')
+    wp, ws = _grounded(*who)
+    z, zi = jnp.zeros((3,), bool), jnp.zeros((3,), jnp.int32)
+    events = StepEvents(
+        collided_with=jnp.zeros((3, 3), bool), collision_count=zi, touching=jnp.zeros((3, 3), bool),
+        pair_contact_events=jnp.zeros((3, 3), jnp.int32), contact_event_count=zi, impact_speed_m_s=jnp.zeros((3, 3)),
+        min_separation_m=jnp.full((3, 3), jnp.inf), edge_hit=z, edge_event_count=zi, grounded=ws.sliders.grounded,
+        newly_grounded=ws.sliders.grounded, lost=z, newly_lost=z, saturated=z, air_used_kg=jnp.zeros((3,)),
+        valve_open_fraction=jnp.zeros((3, 8)), thrust_mean_n=jnp.zeros((3, 8)),
+    )  # fmt: skip
+    task = TASKS[ph.task]
+    _, r = task.step(ph.criteria, task.init(ph.criteria, wp, ws), wp, ws, events, jnp.asarray(t))
+    return int(r.failure), {k: float(v) for k, v in r.metrics.items()}, bool(r.success)
+
+
+#: Formation slots: a and b on their slots; c's slot is 1 m from where it rests.
+SLOTS = 'task = "formation"\ncentre_m = [1.3, 2.0]\nrms_limit_m = 0.05\noffsets_m = { a = [-0.3, 0.0], b = [0.3, 0.0], c = [1.9, 0.0] }'
+LEADER = 'task = "formation"\nreference = "leader"\nleader = "a"\nrms_limit_m = 0.05\noffsets_m = { b = [0.6, 0.0], c = [1.2, 0.0] }'
+DOCK = 'task = "docking"\nchaser = "a"\ntarget = "b"'
+FLY = 'task = "fly"\nduration_s = 5.0'
+#: Metric agreement of a slot error computed by hand (float32 world).
+SLOT_TOL_M = 1e-5
+
+
+def test_formation_leave_the_others_keep_their_slots():
+    # Team: c grounded fails the phase; leave: c is dropped from the error, the
+    # others are on their slots, so the formation holds without it.
+    assert _judge(SLOTS, "team", 2)[0] == Failure.GROUNDED
+    code, m, ok = _judge(SLOTS, "leave", 2)
+    assert code == 0 and ok and m["rms_error_m"] == pytest.approx(0.0, abs=SLOT_TOL_M)
+    _, m_all, _ = _judge(SLOTS, "leave")  # nobody left: c's 1 m error counts
+    assert m_all["rms_error_m"] == pytest.approx(np.sqrt(1.0 / 3.0), abs=SLOT_TOL_M)
+    assert _judge(SLOTS, "leave", 0, 1, 2)[0] == Failure.GROUNDED  # nobody left: the phase fails
+
+
+def test_formation_leave_the_leader_carries_the_frame():
+    assert _judge(LEADER, "leave", 2)[0] == 0  # a follower leaves
+    assert _judge(LEADER, "leave", 0)[0] == Failure.GROUNDED  # the frame is gone
+    assert _judge(LEADER, "leave", 1, 2)[0] == Failure.GROUNDED  # no follower left
+
+
+def test_docking_leave_the_pair_fails_together():
+    assert _judge(DOCK, "team", 2)[0] == Failure.GROUNDED  # a bystander fails the team
+    assert _judge(DOCK, "leave", 2)[0] == 0  # ... or leaves
+    assert _judge(DOCK, "leave", 0)[0] == Failure.GROUNDED  # the chaser: no dock
+    assert _judge(DOCK, "leave", 1)[0] == Failure.GROUNDED  # the target: no dock
+
+
+def test_fly_leave_per_agent():
+    assert _judge(FLY, "team", 1)[0] == Failure.GROUNDED
+    assert _judge(FLY, "leave", 1)[0] == 0
+    code, _, ok = _judge(FLY, "leave", 1, t=5.0)
+    assert code == 0 and ok  # the others flew the whole phase
+    assert _judge(FLY, "leave", 0, 1, 2)[0] == Failure.GROUNDED
