@@ -27,8 +27,9 @@ update included), and the ratio. Both paths run the same PPO configuration
 with the same torch thread count (``--torch-threads``, default 1: on a shared
 2-core machine torch's two intra-op threads wait on each other at every op,
 which made each small matmul take milliseconds; ``docs/env.md``, "SB3
-benchmark"). The PPO column's update share is printed beside it. Timings never
-asserted (tests don't).
+benchmark"). The PPO column's update share is printed beside it, and PPO's agent-steps per
+CPU-second of the process (load-independent). Timings never asserted (tests
+don't).
 """
 
 from __future__ import annotations
@@ -156,9 +157,11 @@ def _time_vec(vec, n_steps: int) -> float:
     return vec.num_envs * n_steps / (time.perf_counter() - t0)
 
 
-def _time_ppo(vec, timesteps: int, ppo: dict) -> tuple[float, float]:
+def _time_ppo(vec, timesteps: int, ppo: dict) -> tuple[float, float, float]:
     """Agent-steps/s of SB3 PPO learning through ``vec`` (after one warm-up
-    rollout and update), and the share of that time spent in PPO's update."""
+    rollout and update), the share of that time spent in PPO's update, and
+    agent-steps per CPU-second of this process (every thread's; steadier than
+    wall time on a shared machine)."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor
 
@@ -172,13 +175,13 @@ def _time_ppo(vec, timesteps: int, ppo: dict) -> tuple[float, float]:
         spent[0] += time.perf_counter() - t0
 
     model.train = timed_train
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=timesteps, reset_num_timesteps=False)
-    dt = time.perf_counter() - t0
-    return timesteps / dt, spent[0] / dt
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return timesteps / dt, spent[0] / dt, timesteps / cpu
 
 
-def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: int, ppo: dict) -> list[tuple[str, int, float, float, float]]:
+def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: int, ppo: dict) -> list[tuple[str, int, float, float, float, float]]:
     from formation.env.sb3_vec import FormationVecEnv
     from policies.train_sb3 import make_vec_env
 
@@ -190,8 +193,8 @@ def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: in
         vec = make()
         steps = n_steps if "Formation" in name else max(n_steps // 10, 20)
         env_rate = _time_vec(vec, steps)
-        ppo_rate, update_share = _time_ppo(vec, ppo_steps, ppo) if ppo_steps else (float("nan"), float("nan"))
-        rows.append((name, vec.num_envs, env_rate, ppo_rate, update_share))
+        ppo_rate, update_share, ppo_cpu = _time_ppo(vec, ppo_steps, ppo) if ppo_steps else (float("nan"),) * 3
+        rows.append((name, vec.num_envs, env_rate, ppo_rate, update_share, ppo_cpu))
         vec.close()
     return rows
 
@@ -243,11 +246,11 @@ def main(argv=None) -> int:
         rows = bench_sb3(args.sb3_scenario, args.sb3_mode, args.sb3_envs, args.sb3_steps, args.sb3_ppo_steps, ppo)
         print(f"\nSB3 vector envs ({args.sb3_scenario}, {args.sb3_mode} mode, {args.sb3_envs} environments), agent-steps/s, same run")
         print(f"PPO (both paths): MlpPolicy, {ppo}, {args.sb3_ppo_steps} timesteps timed; torch threads {torch.get_num_threads()}")
-        print(f"{'vector env':46s} {'sub-envs':>8s} {'env step':>10s} {'PPO learn':>10s} {'update share':>13s}")
-        for name, n, env_rate, ppo_rate, share in rows:
-            print(f"{name:46s} {n:8d} {env_rate:10.0f} {ppo_rate:10.0f} {share:13.0%}")
-        (_, _, e0, p0, _), (_, _, e1, p1, _) = rows
-        print(f"{'ratio (batched / SuperSuit)':46s} {'':8s} {e1 / e0:9.1f}x {p1 / p0:9.1f}x")
+        print(f"{'vector env':46s} {'sub-envs':>8s} {'env step':>10s} {'PPO learn':>10s} {'update share':>13s} {'PPO per CPU-s':>14s}")
+        for name, n, env_rate, ppo_rate, share, cpu_rate in rows:
+            print(f"{name:46s} {n:8d} {env_rate:10.0f} {ppo_rate:10.0f} {share:13.0%} {cpu_rate:14.0f}")
+        (_, _, e0, p0, _, c0), (_, _, e1, p1, _, c1) = rows
+        print(f"{'ratio (batched / SuperSuit)':46s} {'':8s} {e1 / e0:9.1f}x {p1 / p0:9.1f}x {'':13s} {c1 / c0:13.1f}x")
     return 0
 
 
