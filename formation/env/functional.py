@@ -41,7 +41,8 @@ from formation import pipeline, world
 from formation.cache import enable_compilation_cache
 from formation.controllers import observe
 from formation.env import actions as act_mod
-from formation.env import bounds, costs
+from formation.env import bounds
+from formation.env import reward as reward_mod
 from formation.env.config import EnvConfig
 from formation.env.params import EnvParams, default_params, sample_run
 from formation.pytree import pytree_dataclass, where_tree
@@ -238,7 +239,8 @@ class FormationEnv:
 
         Returns:
             ``(obs (A, D), state, rewards (A,), terminations (A,), truncations (A,), info)``
-            where ``info`` is a dict of arrays (see :meth:`_info`) and
+            where ``info`` is a dict of arrays
+            (:func:`formation.env.reward.step_info` and the step's costs) and
             ``info["invalid_action"]`` ``(A,)`` flags agents whose action was
             invalid (non-finite, motion index outside ``0..6``) and so fired nothing.
 
@@ -283,20 +285,7 @@ class FormationEnv:
         obs, ctx = self._observe(wp, ws, tl, state.done, key=k_obs)
 
         dtype = self.dtype
-        p0, p1 = ws0.sliders.state[:, :2], ws.sliders.state[:, :2]
-        ref = state.ref_position_m
-        progress = jnp.linalg.norm(p0 - ref, axis=-1) - jnp.linalg.norm(p1 - ref, axis=-1)
-        shown = jnp.asarray(state.timeline.phase < len(self.scenario.phases))
-        cost = costs.step_costs(ws0, events)  # air and contact, priced below (formation.env.costs)
-        reward = (
-            w.task * jnp.asarray(verdict.reward, dtype)
-            + w.progress * jnp.where(shown, progress, 0.0)
-            + w.success_bonus * verdict.succeeded.astype(dtype)
-            - w.failure_penalty * verdict.failed.astype(dtype)
-            - w.agent_failure_penalty * (events.newly_grounded | events.newly_lost).astype(dtype)
-            - costs.price(w, cost)
-        )
-        reward = jnp.where(state.done, 0.0, reward).astype(dtype)
+        reward, cost = reward_mod.step_reward(w, state, ws, verdict, events, len(self.scenario.phases), dtype)
         new_terminated = terminated & ~state.done
         new_truncated = truncated & ~state.done
         new_state = state.replace(
@@ -309,35 +298,8 @@ class FormationEnv:
             valve_fraction=jnp.asarray(events.valve_open_fraction, dtype),
             episode_return=state.episode_return + reward,
         )
-        info = dict(self._info(new_state, events, verdict, saturated), **cost)
+        info = dict(reward_mod.step_info(new_state, events, verdict, saturated), **cost)
         return obs, new_state, reward, new_terminated, new_truncated, info
-
-    def _info(self, state: EnvState, events, verdict, saturated) -> dict:
-        """Per-step diagnostics: ``phase`` (int32 active phase, ``P`` when
-        finished), ``phase_succeeded``/``phase_failed`` (bool, this step),
-        ``success`` (bool, every phase succeeded), ``failure`` (int32, first
-        failure code of the timeline), ``air_used_kg`` ``(A,)`` this step,
-        ``saturated`` ``(A,)``, ``collisions`` ``(A,)`` this step,
-        ``task_reward`` ``(A,)`` the phase's own shaped reward this step
-        (before the weights of :class:`~formation.env.RewardConfig`),
-        ``alive`` ``(A,)`` the agent is still in the episode (``~state.done``:
-        the static-shape form of PettingZoo's agent removal), the step's costs ``air_used_g``, ``contacts``, ``edge_hits``,
-        ``impact_speed_m_s`` ``(A,)`` (:mod:`formation.env.costs`),
-        ``pressure_bar``-free (read the state for ground truth)."""
-        fail = state.timeline.failure
-        first_fail = jnp.max(fail)  # codes of a finished timeline: at most one non-zero
-        return {
-            "phase": state.timeline.phase,
-            "phase_succeeded": verdict.succeeded,
-            "phase_failed": verdict.failed,
-            "success": verdict.all_succeeded,
-            "failure": first_fail,
-            "air_used_kg": events.air_used_kg,
-            "saturated": saturated,
-            "collisions": events.collision_count,
-            "task_reward": verdict.reward,
-            "alive": ~state.done,
-        }
 
     def null_actions(self) -> Actions:
         """Actions that fire nothing, ``(A,) + action_shape``."""
