@@ -3,8 +3,10 @@
 
 Promises:
 
-* :func:`make_teacher` gives the jitted ``teacher(key) -> data``: ``n_envs``
-  episodes of the env flown by the scenario's controllers
+* :func:`make_teacher` gives the jitted ``teacher(key, env_params) -> data``:
+  ``n_envs`` episodes of the env (under ``env_params``, traced, as the
+  rollout's runner carries them; ``None`` is the static configuration) flown
+  by the scenario's controllers
   (:func:`formation.pipeline.act_stateful`, their state carried as in the
   rollout), each from the start :meth:`FormationEnv.reset` draws with its key.
   The data are, per live agent-step, the agent's env observation, the
@@ -45,9 +47,11 @@ def make_teacher(env: FormationEnv, n_envs: int, gamma: float, reward_scale: flo
         raise ValueError("behaviour cloning needs the wrench action mode and wrench-commanding controllers")
     scenario, dtype = env.scenario, env.dtype
 
-    def episode(key):
-        _, _, run = sample(scenario, jax.random.split(key)[0], dtype=dtype)  # the run env.reset(key) draws
-        obs, state = env.reset(key)
+    def episode(key, env_params):
+        # The run env.reset(key) draws (the same at dispersion scale 1: the
+        # controllers' own values of the run, e.g. their targets).
+        _, _, run = sample(scenario, jax.random.split(key)[0], dtype=dtype)
+        obs, state = env.reset(key, env_params)
 
         def body(carry, k):
             obs, state, cs = carry
@@ -56,7 +60,7 @@ def make_teacher(env: FormationEnv, n_envs: int, gamma: float, reward_scale: flo
             wrench_n, cs = pipeline.act_stateful(scenario, run, raw, ctx, state.timeline, cs, dtype=dtype)
             act = jnp.clip(wrench_n / wrench_reach(state.world_params.slider.thrusters), -1.0, 1.0)
             cin = critic_input(env, critic, obs[None], jax.tree.map(lambda x: x[None], state))[0]
-            obs2, state2, rew, _, _, info = env.step(k_step, state, act)
+            obs2, state2, rew, _, _, info = env.step(k_step, state, act, env_params)
             live = ~state.done
             costs = {k: jnp.where(live, info[k], 0.0) for k in COST_KEYS}
             return (obs2, state2, cs), dict(obs=obs, act=act, cin=cin, rew=rew * reward_scale, valid=live,
@@ -75,8 +79,8 @@ def make_teacher(env: FormationEnv, n_envs: int, gamma: float, reward_scale: flo
                    "length": jnp.sum(jnp.any(tr["valid"], axis=-1)).astype(jnp.float32)}
         return {k: tr[k] for k in TRAIN_KEYS} | {"ret": ret}, record
 
-    def teacher(key):
-        data, record = jax.vmap(episode)(jax.random.split(key, n_envs))  # (B, T, A, ...)
+    def teacher(key, env_params=None):
+        data, record = jax.vmap(episode, in_axes=(0, None))(jax.random.split(key, n_envs), env_params)  # (B, T, A, ...)
         return {k: v.reshape((-1,) + v.shape[3:]) for k, v in data.items()}, record
 
     return jax.jit(teacher)

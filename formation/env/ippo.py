@@ -32,6 +32,7 @@ Promises:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from typing import Callable
 
@@ -98,14 +99,27 @@ class PPOConfig:
 CRITIC = "local"
 
 
+@functools.lru_cache(maxsize=None)
+def _fresh(obs_size: int, critic_in: int, action_mode: str, act_dim: int, hidden: tuple[int, ...], init_log_std: float):
+    """The jitted ``seed -> (params, opt, key)`` of a network shape: one small
+    program (drawn op by op it was dozens, one per layer shape)."""
+
+    def fresh(seed):
+        k_params, key = jax.random.split(jax.random.PRNGKey(seed))
+        params = init_params(k_params, obs_size, critic_in, action_mode, act_dim, hidden, init_log_std)
+        return params, adam_init(params), key
+
+    return jax.jit(fresh)
+
+
 def init_runner(env: FormationEnv, cfg: PPOConfig, critic: str = CRITIC) -> dict:
     """Fresh parameters, optimizer and a blank runner (every environment done:
-    the first rollout starts them; nothing is compiled here)."""
-    key = jax.random.PRNGKey(cfg.seed)
-    k_params, key = jax.random.split(key)
+    the first rollout starts them). The parameters come from one small
+    program per network shape; the runner from shapes alone."""
     act_dim = int(np.prod(env.action_shape)) or 1
-    params = init_params(k_params, env.obs_size, critic_size(env, critic), env.config.action_mode, act_dim, cfg.hidden, cfg.init_log_std)
-    return blank_runner(env, params, adam_init(params), cfg.n_envs, key)
+    fresh = _fresh(env.obs_size, critic_size(env, critic), env.config.action_mode, act_dim, tuple(cfg.hidden), float(cfg.init_log_std))
+    params, opt, key = fresh(np.uint32(cfg.seed))
+    return blank_runner(env, params, opt, cfg.n_envs, key)
 
 
 def make_trainer(env: FormationEnv, cfg: PPOConfig, critic: str = CRITIC) -> tuple[Callable, Callable]:

@@ -13,10 +13,15 @@ Promises:
   Gaussian's mean clipped to ``[-1, 1]``, or the argmax.
 * Adam and global-norm clipping are written here (no optax): a few lines, and
   one less dependency.
+* :class:`CountedJit` is ``jax.jit`` with a public count of its traces
+  (``.traces``): each trace is one program to lower and compile, so a test
+  can say "one compile served training and evaluation" without JAX's
+  private cache attributes.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -24,6 +29,33 @@ import jax.numpy as jnp
 import numpy as np
 
 from formation.env.actions import N_MOTIONS
+
+
+class CountedJit:
+    """``jax.jit(fn)`` that counts how often JAX traces ``fn`` (``traces``).
+
+    A trace happens for every new input signature (shapes, dtypes, static
+    structure): each is one program that is lowered and compiled (or read
+    from the persistent cache). Calls that reuse a compiled program do not
+    trace, so ``traces`` is the number of distinct programs this function has
+    made."""
+
+    def __init__(self, fn):
+        self.traces = 0
+
+        @functools.wraps(fn)
+        def traced(*args, **kwargs):
+            self.traces += 1  # runs at trace time only
+            return fn(*args, **kwargs)
+
+        self._jitted = jax.jit(traced)
+
+    def __call__(self, *args, **kwargs):
+        return self._jitted(*args, **kwargs)
+
+    def lower(self, *args, **kwargs):
+        """The jitted function's ``lower`` (for ahead-of-time compiles)."""
+        return self._jitted.lower(*args, **kwargs)
 
 
 def mlp_init(key, sizes: tuple[int, ...], last_scale: float = 1.0) -> list[dict]:

@@ -5,7 +5,8 @@ the random baseline.
 Promises:
 
 * :func:`make_rollout` gives ``rollout(runner, mode) -> (runner, traj,
-  last_value)``: ``n_steps`` steps of ``AutoReset(env)`` ``vmap``-ed over
+  last_value)``, a :class:`~formation.env.ppo_nets.CountedJit` (its
+  ``traces`` counts the programs it made): ``n_steps`` steps of ``AutoReset(env)`` ``vmap``-ed over
   ``n_envs`` environments in one ``lax.scan``. ``mode`` is traced (one compile
   serves all three): :data:`EXPLORE` samples the policy, :data:`GREEDY` takes
   its mean or argmax, :data:`RANDOM` the uniform policy of the action space.
@@ -20,6 +21,12 @@ Promises:
   from shapes alone (no compile): the rollout's first step starts every
   environment from the start it draws. Its placeholder transitions are
   masked (``valid`` False) and never counted as episodes.
+* The env's :class:`~formation.env.params.EnvParams` travel in the runner
+  (``runner["env_params"]``, traced; :meth:`FormationEnv.default_params`
+  unless given), so the compiled rollout does not depend on the reward's
+  weights or the dispersion scales: a training with other prices (``--reward``)
+  reuses the program (the persistent cache's entry) instead of compiling
+  its own.
 * :func:`gae` is generalized advantage estimation with ``done`` cutting the
   bootstrap (truncation is treated as termination).
 """
@@ -30,10 +37,11 @@ from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from formation.env.costs import COST_KEYS
 from formation.env.functional import AutoReset, FormationEnv
-from formation.env.ppo_nets import greedy_action, logp_entropy, mlp_apply, random_action, sample_action
+from formation.env.ppo_nets import CountedJit, greedy_action, logp_entropy, mlp_apply, random_action, sample_action
 
 #: Rollout modes (a traced int32).
 EXPLORE, GREEDY, RANDOM = 0, 1, 2
@@ -61,15 +69,19 @@ def critic_input(env: FormationEnv, critic: str, obs, state):
     return jnp.concatenate([jnp.broadcast_to(s[:, None, :], (b, a, s.shape[-1])), eye], axis=-1)
 
 
-def blank_runner(env: FormationEnv, params, opt, n_envs: int, key) -> dict:
-    """A runner with every environment done (zeros of the right shapes)."""
+def blank_runner(env: FormationEnv, params, opt, n_envs: int, key, env_params=None) -> dict:
+    """A runner with every environment done (zeros of the right shapes), flying
+    ``env_params`` (default: the env's static configuration as arrays)."""
     venv = AutoReset(env)
     obs_s, state_s = jax.eval_shape(jax.vmap(venv.reset), jax.random.split(jax.random.PRNGKey(0), n_envs))
-    zeros = lambda s: jnp.zeros(s.shape, s.dtype)  # noqa: E731
-    state = jax.tree.map(zeros, state_s).replace(done=jnp.ones(state_s.done.shape, bool))
-    acc = {k: jnp.zeros((n_envs, env.n_agents), jnp.float32) for k in COST_KEYS}
-    acc["success"] = jnp.zeros((n_envs,), bool)
-    return {"params": params, "opt": opt, "obs": jax.tree.map(zeros, obs_s), "state": state, "key": key, "acc": acc}
+    # NumPy zeros: host arrays need no program (jnp.zeros compiles one per shape).
+    zeros = lambda s: np.zeros(s.shape, s.dtype)  # noqa: E731
+    state = jax.tree.map(zeros, state_s).replace(done=np.ones(state_s.done.shape, bool))
+    acc = {k: np.zeros((n_envs, env.n_agents), np.float32) for k in COST_KEYS}
+    acc["success"] = np.zeros((n_envs,), bool)
+    env_params = env.default_params() if env_params is None else env_params
+    return {"params": params, "opt": opt, "obs": jax.tree.map(zeros, obs_s), "state": state, "key": key, "acc": acc,
+            "env_params": env_params}
 
 
 def make_rollout(env: FormationEnv, n_envs: int, n_steps: int, reward_scale: float, critic: str) -> Callable:
@@ -78,10 +90,10 @@ def make_rollout(env: FormationEnv, n_envs: int, n_steps: int, reward_scale: flo
     mode_name = env.config.action_mode
     discrete = mode_name == "motion"
     b, a = n_envs, env.n_agents
-    step_v = jax.vmap(venv.step)
+    step_v = jax.vmap(venv.step, in_axes=(0, 0, 0, None))  # one EnvParams for every environment
 
     def body(carry, _):
-        params, obs, state, key, acc, mode = carry
+        params, obs, state, key, acc, mode, env_params = carry
         key, k_act, k_env, k_rand = jax.random.split(key, 4)
         flat_obs = obs.reshape(b * a, -1)
         sampled, _ = sample_action(params, flat_obs, k_act, discrete)
@@ -95,7 +107,7 @@ def make_rollout(env: FormationEnv, n_envs: int, n_steps: int, reward_scale: flo
         cin = jnp.where(valid[:, None], critic_input(env, critic, obs, state).reshape(b * a, -1), 0.0)
         value = mlp_apply(params["critic"], cin)[:, 0]
         env_act = act.reshape((b, a) + act.shape[1:])
-        obs2, state2, rew, term, trunc, info = step_v(jax.random.split(k_env, b), state, env_act)
+        obs2, state2, rew, term, trunc, info = step_v(jax.random.split(k_env, b), state, env_act, env_params)
         done = (term | trunc).reshape(b * a)
         # Episode records: a placeholder (blank) state has step 0 and is never an episode.
         live = ~state.done  # (B, A)
@@ -108,22 +120,23 @@ def make_rollout(env: FormationEnv, n_envs: int, n_steps: int, reward_scale: flo
         acc = {k: jnp.where(over, 0.0, acc[k]) for k in COST_KEYS} | {"success": acc["success"] & ~info["episode_done"]}
         tr = dict(obs=flat_obs, cin=cin, act=act, logp=logp, value=value, rew=rew.reshape(b * a) * reward_scale,
                   done=done, valid=valid, ep_done=finished, **{f"ep_{k}": v for k, v in record.items()})
-        return (params, obs2, state2, key, acc, mode), tr
+        return (params, obs2, state2, key, acc, mode, env_params), tr
 
     def rollout(runner, mode):
         params, obs, state, key = runner["params"], runner["obs"], runner["state"], runner["key"]
         # A new start per environment for the episodes that begin in this
         # rollout (a key folded from the runner's, which stays as it was).
         k_next = jax.random.fold_in(key, RESAMPLE_TAG)
-        state = jax.vmap(venv.resample)(jax.random.split(k_next, b), state)
-        init = (params, obs, state, key, runner["acc"], jnp.asarray(mode, jnp.int32))
-        (params, obs, state, key, acc, _), traj = jax.lax.scan(body, init, None, length=n_steps)
+        env_params = runner["env_params"]
+        state = jax.vmap(venv.resample, in_axes=(0, 0, None))(jax.random.split(k_next, b), state, env_params)
+        init = (params, obs, state, key, runner["acc"], jnp.asarray(mode, jnp.int32), env_params)
+        (params, obs, state, key, acc, _, _), traj = jax.lax.scan(body, init, None, length=n_steps)
         last_value = mlp_apply(params["critic"], critic_input(env, critic, obs, state).reshape(b * a, -1))[:, 0]
         # An agent done before the last step has its later transitions masked;
         # the bootstrap value is cut by `done`.
         return dict(runner, obs=obs, state=state, key=key, acc=acc), traj, last_value
 
-    return jax.jit(rollout)
+    return CountedJit(rollout)
 
 
 def gae(traj, last_value, gamma: float, lam: float):

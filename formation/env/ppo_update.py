@@ -9,7 +9,7 @@ Promises:
   masked out). The critic reads ``mb["cin"]``, whatever the rollout gave it
   (the own observation, or the global state).
 * :func:`make_learn` gives the jitted ``learn(runner, traj, last_value) ->
-  (runner, metrics)``: GAE, then ``epochs x minibatches`` Adam steps on
+  (runner, metrics)`` (a :class:`~formation.env.ppo_nets.CountedJit`): GAE, then ``epochs x minibatches`` Adam steps on
   shuffled minibatches with global-norm gradient clipping, in nested
   ``lax.scan`` (one small compile, apart from the rollout's).
 """
@@ -21,7 +21,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from formation.env.ppo_nets import adam_update, clip_by_global_norm, logp_entropy, mlp_apply
+from formation.env.ppo_nets import CountedJit, adam_update, clip_by_global_norm, logp_entropy, mlp_apply
 from formation.env.ppo_rollout import episode_stats, gae
 
 #: What the update trains on, of the rollout's trajectory.
@@ -86,4 +86,4 @@ def make_learn(cfg, discrete: bool) -> Callable:
         }
         return dict(runner, params=params, opt=opt, key=key), metrics
 
-    return jax.jit(learn)
+    return CountedJit(learn)
