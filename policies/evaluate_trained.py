@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from formation.cache import enable_compilation_cache
 from formation.rollout import run_batch, run_keys
 from formation.scenario import from_dict, load, resolve
 
@@ -65,6 +66,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=2026)
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
+    enable_compilation_cache()  # the classical flight's program is the same for every actor: compiled once
     path = Path(args.path) if args.path else ROOT / "policies" / "trained" / f"{args.scenario}_wrench.npz"
     keys = run_keys(args.seed, 0, args.runs)
     res = {}

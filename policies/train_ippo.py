@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from formation.env import FormationEnv, imitate, ippo, make_config
@@ -62,6 +63,8 @@ def main(argv=None) -> int:
     p.add_argument("--init-log-std", type=float, default=ippo.PPOConfig.init_log_std)
     p.add_argument("--imitate", type=int, default=0, help="rounds of n_envs classical episodes to clone before PPO (0: none)")
     p.add_argument("--bc-steps", type=int, default=3000)
+    p.add_argument("--init-actor", default=None, metavar="NPZ",
+                   help="start PPO from this saved actor (after cloning, which then fits only the critic's start)")
     p.add_argument("--reward", action="append", default=[], metavar="NAME=VALUE", help="a RewardConfig weight (repeatable)")
     p.add_argument("--time-budget-s", type=float, default=None, help="stop PPO after this much wall time")
     p.add_argument("--seed", type=int, default=0)
@@ -80,7 +83,7 @@ def main(argv=None) -> int:
     classical = None
     if args.imitate:
         teacher = imitate.make_teacher(env, cfg.n_envs, cfg.gamma, cfg.reward_scale, critic)
-        parts = [teacher(jax.random.PRNGKey(20_000 + args.seed + r)) for r in range(args.imitate)]
+        parts = [teacher(jax.random.PRNGKey(20_000 + args.seed + r), runner["env_params"]) for r in range(args.imitate)]
         data = {k: np.concatenate([np.asarray(d[k]) for d, _ in parts]) for k in parts[0][0]}
         classical = {k: np.concatenate([np.asarray(r[k]) for _, r in parts]) for k in parts[0][1]}
         print(_summary("classical (teacher)", classical), f"[{time.perf_counter() - t0:.0f} s]", flush=True)
@@ -94,6 +97,15 @@ def main(argv=None) -> int:
         bc_out = Path(args.out) if args.out else ROOT / "policies" / "trained" / f"{args.scenario}_{args.action_mode}.npz"
         ippo.save(bc_out.with_name(bc_out.stem + "_bc.npz"), params, env, cfg, extra=dict(extra, stage="behaviour cloning only"))
         extra.update(imitation_rounds=args.imitate, bc_steps=args.bc_steps)
+
+    if args.init_actor:
+        actor, meta = ippo.load(args.init_actor)
+        if meta["obs_size"] != env.obs_size or meta["action_mode"] != env.config.action_mode:
+            raise SystemExit(f"--init-actor {args.init_actor}: obs size {meta['obs_size']} / mode {meta['action_mode']!r} "
+                             f"do not fit the env ({env.obs_size} / {env.config.action_mode!r})")
+        runner["params"] = dict(runner["params"], actor=[{k: jnp.asarray(v) for k, v in layer.items()} for layer in actor])
+        runner["opt"] = ippo.adam_init(runner["params"])
+        extra.update(init_actor=Path(args.init_actor).name)
 
     def log(i, m):
         if i % 10 == 0 or i == cfg.iterations - 1:

@@ -1,7 +1,7 @@
 """Figures ``docs/figures/env_learning_<scenario>.png``: the learning curves of
 the shipped trained policies (return against environment steps, with the
 classical controller's and the random policy's lines), and below each the
-air used per agent.
+air used per agent with the target (twice the classical controller's median).
 
 Reads the histories ``policies/train_ippo.py`` writes beside each actor
 (``policies/trained/<scenario>_wrench_history.npz``).
@@ -50,6 +50,9 @@ def figure(scenario: str) -> Path:
     for key, color, name in [("eval_trained_air_used_g", "tab:green", "trained"), ("eval_classical_air_used_g", "tab:blue", "classical")]:
         if key in h:
             bx.axhline(float(np.median(h[key])), color=color, ls="--", label=f"{name} (median): {np.median(h[key]):.1f} g")
+    if "eval_classical_air_used_g" in h:  # issue 12's target for a shipped policy: at most twice the classical air
+        target = 2.0 * float(np.median(h["eval_classical_air_used_g"]))
+        bx.axhline(target, color="k", lw=0.8, ls=":", label=f"target, 2x classical: {target:.1f} g")
     bx.set_ylabel("air per agent, g")
     bx.set_xlabel("environment steps (thousands; 0.5 s each)")
     bx.grid(alpha=0.3)

@@ -7,13 +7,18 @@ their compiled rollout and update."""
 
 from __future__ import annotations
 
+import dataclasses
+import re
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from formation.env import ippo, mappo
+from formation.env import RewardConfig, ippo, mappo
 from formation.env.costs import COST_KEYS
+from formation.env.ppo_nets import CountedJit
 
 #: Required lead of the trained greedy policy over the random one, in mean
 #: episode return (slow tier). Random flying earns about -600 on goto_v1
@@ -74,7 +79,7 @@ def test_evaluation_reuses_the_training_rollout(small_env, trainers, smoke):
         assert np.all(rec["length"] >= 1) and np.all(rec["length"] <= small_env.max_steps)
     # The random policy fires thrusters at random: it draws more air than the trained one.
     assert np.median(rand["air_used_g"]) > np.median(greedy["air_used_g"])
-    assert rollout._cache_size() == 1  # one compile served training and both evaluations
+    assert rollout.traces == 1  # one program served training and both evaluations
 
 
 def test_mappo_critic_reads_the_global_state(small_env):
@@ -119,3 +124,38 @@ def test_saved_actor_loads_as_trained_policy(small_env, smoke, tmp_path):
     assert np.all(np.abs(np.asarray(wrench)) <= np.asarray(meta["wrench_reach"]) + 1e-6)
     for a, b in zip(actor, params["actor"]):
         np.testing.assert_array_equal(a["w"], np.asarray(b["w"]))
+
+
+def test_counted_jit_counts_one_trace_per_program():
+    f = CountedJit(lambda x: 2.0 * x)
+    f(jnp.zeros(3))
+    f(jnp.ones(3))  # the same program
+    assert f.traces == 1
+    f(jnp.zeros(4))  # a new shape: a new program
+    assert f.traces == 2
+
+
+def test_reward_weights_travel_in_the_runner(small_env, trainers, smoke):
+    """The rollout reads the env's parameters from the runner (traced): dearer
+    air lowers every live reward of the same flight, with no new program."""
+    rollout, _ = trainers["local"]
+    runner = dict(ippo.init_runner(small_env, SMOKE), params=smoke["local"][0])
+    dear = dict(runner, env_params=small_env.default_params(air_cost_per_g=10.0 * small_env.config.reward.air_cost_per_g))
+    _, cheap_tr, _ = rollout(runner, ippo.GREEDY)
+    _, dear_tr, _ = rollout(dear, ippo.GREEDY)
+    np.testing.assert_array_equal(np.asarray(cheap_tr["act"]), np.asarray(dear_tr["act"]))  # the same flight
+    valid = np.asarray(cheap_tr["valid"])
+    assert valid.any()
+    assert np.all((np.asarray(cheap_tr["rew"]) - np.asarray(dear_tr["rew"]))[valid] > 0.0)  # every live agent floats on air
+    assert rollout.traces == 1
+
+
+def test_rewards_docs_give_the_reward_config_defaults():
+    """docs/env.md ("Rewards") lists every RewardConfig weight with its default."""
+    text = (Path(__file__).resolve().parents[2] / "docs" / "env.md").read_text(encoding="utf-8")
+    block = text.split("## Rewards", 1)[1].split("\n* ", 1)[0]
+    for f in dataclasses.fields(RewardConfig):
+        line = next((ln for ln in block.splitlines() if re.search(rf"\b{f.name}\b", ln)), None)
+        assert line is not None, f.name
+        shown = float(re.search(r"\[([0-9.]+)", line).group(1))
+        assert shown == f.default, (f.name, shown, f.default)
