@@ -9,6 +9,7 @@ every timing ends with ``block_until_ready``; a rate is the best of several runs
     python benchmarks/bench_allocation.py --quick    # small batches, fewer repeats
     python benchmarks/bench_allocation.py --host-devices 2   # shard over 2 CPU devices
     python benchmarks/bench_allocation.py --warm     # warm start vs cold (docs/allocation.md)
+    python benchmarks/bench_allocation.py --compile  # compile time, HLO size, run time
 
 Two piqp rates are measured: ``piqp QP`` is one call of the paper's QP per problem
 at piqp's default tolerances (the cheapest piqp loop; it cannot answer an
@@ -34,6 +35,7 @@ def _parse():
     p.add_argument("--host-devices", type=int, default=1, help="shard the batch over this many CPU devices")
     p.add_argument("--piqp-count", type=int, default=1000, help="problems in the piqp subset")
     p.add_argument("--warm", action="store_true", help="only the warm-start table (settle steps, accuracy)")
+    p.add_argument("--compile", action="store_true", help="only the compile table: solve and the world's wrench step")
     return p.parse_args()
 
 
@@ -147,12 +149,77 @@ def warm_table(a, trajectories=256, steps=100, seed=3) -> None:
             sys.stdout.flush()
 
 
+def compile_cost(fn, *args, repeats=5):
+    """(trace+lower s, compile wall s, compile CPU s, lowered KB, optimized KB, run
+    s per call (best), run CPU s per call (best)) of ``jax.jit(fn)(*args)``.
+    Compile CPU is this process's CPU time (XLA:CPU compiles on its own threads)."""
+    t, c = time.perf_counter(), time.process_time()
+    lowered = jax.jit(fn).lower(*args)
+    lower_s = time.perf_counter() - t
+    t, c = time.perf_counter(), time.process_time()
+    compiled = lowered.compile()
+    compile_s, compile_cpu = time.perf_counter() - t, time.process_time() - c
+    lowered_kb = len(lowered.as_text()) / 1e3
+    optimized_kb = len(compiled.as_text()) / 1e3
+    jax.block_until_ready(compiled(*args))
+    best = best_cpu = float("inf")
+    for _ in range(repeats):
+        t, c = time.perf_counter(), time.process_time()
+        jax.block_until_ready(compiled(*args))
+        best, best_cpu = min(best, time.perf_counter() - t), min(best_cpu, time.process_time() - c)
+    return lower_s, compile_s, compile_cpu, lowered_kb, optimized_kb, best, best_cpu
+
+
+def compile_table(a, probs) -> None:
+    """Compile cost of :func:`solve` (float32, batch 4096 and one problem) and of
+    the world's control step with allocation (``formation.world.step_wrench``, one
+    table of 4 sliders as ``ParallelEnv`` steps it, and 256 tables under ``vmap``)
+    beside the same step with thrusts given (``step``: no allocator)."""
+    from formation.world import default_world_params, initial_world_state, step, step_wrench
+
+    print(f"{'program':>44} | {'lower s':>7} | {'compile s':>9} | {'compile cpu s':>13} | {'HLO KB':>7} | {'opt HLO KB':>10} | {'run ms':>8} | {'run cpu ms':>10}")
+    print("-" * 134)
+    cases = []
+    a32 = jnp.asarray(a, jnp.float32)
+    for batch in (4096, 1):
+        b, lb, ub = (jnp.asarray(v[:batch], jnp.float32) for v in (probs.b, probs.lb, probs.ub))
+        cases.append((f"solve float32 batch {batch}", lambda b, lb, ub: solve(a32, b, lb, ub).thrust_n, (b, lb, ub)))
+    rng = np.random.default_rng(0)
+    for n_envs in (1, 256):
+        params = default_world_params(4)
+        pos = np.stack(np.meshgrid([1.0, 2.0], [1.0, 2.0]), -1).reshape(4, 2)
+        s = np.zeros((n_envs, 4, 6))
+        s[..., :2] = pos
+        s[..., 2] = rng.uniform(-np.pi, np.pi, (n_envs, 4))
+        states = jax.vmap(lambda x: initial_world_state(params, x, 200.0))(jnp.asarray(s, jnp.float32))
+        wrench = jnp.asarray(rng.uniform(-1, 1, (n_envs, 4, 3)) * np.array([0.8, 0.8, 0.1]), jnp.float32)
+        duty = jnp.asarray(rng.uniform(0, 0.7, (n_envs, 4, 8)), jnp.float32)
+        keys = jax.random.split(jax.random.key(0), n_envs)
+        one = lambda tree: jax.tree_util.tree_map(lambda x: x[0], tree)  # noqa: E731
+        for name, fn, cmd in (("step_wrench", step_wrench, wrench), ("step (thrusts given)", step, duty)):
+            if n_envs == 1:
+                call = lambda st, u, k, fn=fn: fn(params, st, u, key=k)  # noqa: E731
+                args = (one(states), cmd[0], keys[0])
+            else:
+                call = jax.vmap(lambda st, u, k, fn=fn: fn(params, st, u, key=k))
+                args = (states, cmd, keys)
+            cases.append((f"world {name}, {n_envs} x 4 sliders", call, args))
+    for name, fn, args in cases:
+        lower_s, compile_s, compile_cpu, kb, opt_kb, run, run_cpu = compile_cost(fn, *args)
+        print(f"{name:>44} | {lower_s:7.2f} | {compile_s:9.2f} | {compile_cpu:13.2f} | {kb:7.0f} | {opt_kb:10.0f} | {run * 1e3:8.3f} | {run_cpu * 1e3:10.3f}")
+        sys.stdout.flush()
+
+
 def main(args) -> None:
     thrusters = paper_thrusters(jnp.float64)
     a = np.asarray(nominal_wrench_matrix(thrusters))
     w = np.asarray(default_weights(a))
     if args.warm:
         warm_table(a)
+        return
+    if args.compile:
+        print(f"machine: {os.cpu_count()}-core CPU, {_cpu_name()}; jax {jax.__version__}; load average {os.getloadavg()[0]:.1f}")
+        compile_table(a, random_problems(a, 0.7, w, 4096, seed=SEED))
         return
     probs = random_problems(a, 0.7, w, 65_536, seed=SEED)
     batches = (256, 4096) if args.quick else (1, 16, 256, 4096, 65_536, 1_000_000)

@@ -224,6 +224,11 @@ def proximal_model(a, b, lo, hi, lam, centre, rho: float):
     return jnp.sum(lam * b, axis=0) - jnp.sum(z * x - x * x / 2, axis=0) - jnp.sum(dist * dist, axis=0) / (2 * rho)
 
 
+def _apply(lam, pend):
+    """``lam + alpha d`` for a pending step ``pend = (alpha, d_0, d_1, d_2)``."""
+    return tuple(lam[j] + pend[0] * pend[1 + j] for j in range(3))
+
+
 def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, inner: int, settle_tol: float, searched: int | None = None, track: bool = True, centre0=None):
     """Run ``iterations`` proximal semismooth Newton steps from ``lam0``.
 
@@ -271,8 +276,15 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
 
     searched = iterations if searched is None else min(searched, iterations)
 
+    # The carry holds the iterate *before* its pending step ``lam + alpha d`` (``pend
+    # = (alpha, d)``), applied at the start of the next step. So ``alpha`` is a value
+    # of the loop's state: XLA:CPU has no multi-output fusion, and when the step
+    # was applied in the same body it inlined the whole line search (2 N kinks of
+    # N terms) into each of the three fusions that update ``lam``, computing it 4
+    # times (measured: half the run time, 40 % of the optimized HLO).
     def body(i, carry, search=True):
-        lam, centre, x_prev, used = carry
+        lam, pend, centre, x_prev, used = carry
+        lam = _apply(lam, pend)
         move = (i >= first) & ((i - first) % inner == 0)
         centre = tuple(jnp.where(move, lam[j], centre[j]) for j in range(3))
         z, x = thrusts(lam)
@@ -306,19 +318,20 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
             alpha = guarded_step(z, q, qh, lo_k, hi_k, slope, inv_rho, inv_size)
         # d = 0 (converged): alpha = 1, a constant, so derivatives flow through d.
         alpha = jnp.where(moving, alpha, 1)
-        lam = tuple(lam[j] + alpha * d[j] for j in range(3))
-        return lam, centre, (tuple(x) if track else x_prev), used
+        return lam, (alpha, *d), centre, (tuple(x) if track else x_prev), used
 
     lam0 = tuple(jnp.broadcast_to(lam0[j], batch).astype(dtype) for j in range(3))
     b = [jnp.broadcast_to(b[j], batch) for j in range(3)]
     _, x0 = thrusts(lam0)
     x0 = tuple(jnp.broadcast_to(xk, batch) for xk in x0) if track else ()
     centre0 = lam0 if centre0 is None else tuple(jnp.broadcast_to(centre0[j], batch).astype(dtype) for j in range(3))
-    carry = (lam0, centre0, x0, jnp.zeros(batch, jnp.int32))
+    none = jnp.zeros(batch, dtype)
+    carry = (lam0, (none, none, none, none), centre0, x0, jnp.zeros(batch, jnp.int32))
     carry = jax.lax.fori_loop(0, searched, body, carry)
     if searched < iterations:
         carry = jax.lax.fori_loop(searched, iterations, lambda i, c: body(i, c, search=False), carry)
-    lam, _, x_last, used = carry
+    lam, pend, _, x_last, used = carry
+    lam = _apply(lam, pend)
     z, x = thrusts(lam)
     if track:
         moved = jnp.zeros(batch, bool)
