@@ -282,7 +282,7 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
     # was applied in the same body it inlined the whole line search (2 N kinks of
     # N terms) into each of the three fusions that update ``lam``, computing it 4
     # times (measured: half the run time, 40 % of the optimized HLO).
-    def body(i, carry, search=True):
+    def body(i, carry):
         lam, pend, centre, x_prev, used = carry
         lam = _apply(lam, pend)
         move = (i >= first) & ((i - first) % inner == 0)
@@ -312,10 +312,16 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
         q = [_dot3(c, d) for c in cols]
         qh = [_dot3(c, dh) for c in cols]
         slope = (dh[0] * gp[0] + dh[1] * gp[1] + dh[2] * gp[2]) * inv_size
-        if search:
-            alpha = exact_step(z, q, qh, lo_k, hi_k, slope, inv_rho)
+        # One loop, the kind of step chosen by the (scalar) step index: a second
+        # loop would repeat the whole Newton assembly, and the branches of the cond
+        # keep their outputs in memory, so neither XLA nor autodiff's transposed
+        # loop copies the line search into its consumers (measured: the Jacobian's
+        # optimized HLO 18 -> 4.5 MB, its compile 37 -> 17 s CPU; run time +10 %).
+        line_search = (z, q, qh, lo_k, hi_k, slope, inv_rho, inv_size)
+        if searched == iterations:
+            alpha = exact_step(*line_search[:-1])
         else:
-            alpha = guarded_step(z, q, qh, lo_k, hi_k, slope, inv_rho, inv_size)
+            alpha = jax.lax.cond(i < searched, lambda *v: exact_step(*v[:-1]), guarded_step, *line_search)
         # d = 0 (converged): alpha = 1, a constant, so derivatives flow through d.
         alpha = jnp.where(moving, alpha, 1)
         return lam, (alpha, *d), centre, (tuple(x) if track else x_prev), used
@@ -327,9 +333,7 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
     centre0 = lam0 if centre0 is None else tuple(jnp.broadcast_to(centre0[j], batch).astype(dtype) for j in range(3))
     none = jnp.zeros(batch, dtype)
     carry = (lam0, (none, none, none, none), centre0, x0, jnp.zeros(batch, jnp.int32))
-    carry = jax.lax.fori_loop(0, searched, body, carry)
-    if searched < iterations:
-        carry = jax.lax.fori_loop(searched, iterations, lambda i, c: body(i, c, search=False), carry)
+    carry = jax.lax.fori_loop(0, iterations, body, carry)
     lam, pend, _, x_last, used = carry
     lam = _apply(lam, pend)
     z, x = thrusts(lam)
