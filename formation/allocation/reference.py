@@ -23,7 +23,7 @@ import dataclasses
 
 import numpy as np
 
-from formation.allocation.solver import default_weights
+from formation.allocation.defaults import default_weights
 
 #: piqp's first-try tolerances on the KKT residuals (its defaults are 1e-8 / 1e-9)
 #: and on the duality gap (defaults 1e-8 / 1e-9: too loose for a reference, since

@@ -31,7 +31,9 @@ under ``jit``, whatever the data. Float32 and float64 follow the input dtype.
 Default weights: ``(1, 1, 1 / L^2)`` with ``L`` the RMS torque arm of the layout
 (``sqrt(sum_k A_tau,k^2 / sum_k (A_x,k^2 + A_y,k^2))``, 0.14 m for the paper's
 Slider), so a torque error of ``L`` N m counts as much as a 1 N force error; ``L``
-is floored at :data:`MIN_TORQUE_ARM_M`.
+is floored at :data:`MIN_TORQUE_ARM_M`. The defaults and their evidence live in
+:mod:`formation.allocation.defaults`, the result type in
+:mod:`formation.allocation.result`; both are re-exported here.
 """
 
 from __future__ import annotations
@@ -42,110 +44,14 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike, Bool, Float, Int
+from jaxtyping import Array, ArrayLike, Float
 
 from formation.allocation.batching import chunked, from_internal, norm0, to_internal
+from formation.allocation.defaults import DEFAULTS, MIN_TORQUE_ARM_M, PAPER_FAST_F64, default_schedule, default_weights
 from formation.allocation.dual_newton import cholesky_solve3, dual_newton, gram_products, proximal_model
+from formation.allocation.result import AllocationResult
 from formation.params import ThrusterParams
-from formation.pytree import pytree_dataclass
 from formation.thrusters import nominal_wrench_matrix
-
-#: Per-dtype defaults (evidence in docs/allocation.md): proximal weight ``rho``
-#: (normalized units), settle tolerance of the ``iterations`` diagnostic, saturation
-#: tolerance on the normalized residual, demand clamp (in reaches). The Newton
-#: budget is :func:`default_schedule`.
-DEFAULTS = {
-    "float64": dict(rho=1e7, settle_tol=1e-12, tolerance=1e-7, max_demand=1e6),
-    "float32": dict(rho=1e3, settle_tol=1e-6, tolerance=1e-4, max_demand=1e3),
-}
-
-#: Floor of the torque arm ``L`` in :func:`default_weights`, m: 1 mm, a hundred times
-#: below the paper's 0.14 m arm, so the torque weight is at most 1e6 (a layout whose
-#: torque arms are rounding noise, 1e-17 m, would otherwise weigh torque by 1e34
-#: and spend all its thrust on a torque it cannot make). docs/allocation.md.
-MIN_TORQUE_ARM_M = 1e-3
-
-#: A shorter float64 budget validated on the paper's layout only (10,000 random
-#: faulted demands, docs/allocation.md); pass as ``solve(..., **PAPER_FAST_F64)``.
-PAPER_FAST_F64 = dict(iterations=8, first=5, inner=2, searched=5, rho=1e5)
-
-
-def default_schedule(n_thrusters: int, dtype) -> dict:
-    """Default static Newton budget for ``N`` thrusters.
-
-    float64: ``first = searched = max(8, N)`` line-searched steps on the elastic
-    problem, then two augmented-Lagrangian blocks of two full Newton steps
-    (validated on random layouts of 5, 8 and 12 thrusters). float32: ``max(6, N - 2)``
-    searched steps then two blocks of two guarded steps (validated on the paper's
-    layout only).
-
-    Returns:
-        ``dict(iterations=..., first=..., inner=..., searched=...)``.
-    """
-    if dtype == jnp.float64:
-        first = max(8, n_thrusters)
-        return dict(iterations=first + 4, first=first, inner=2, searched=first)
-    first = max(6, n_thrusters - 2)
-    return dict(iterations=first + 4, first=first, inner=2, searched=first)
-
-
-@pytree_dataclass
-class AllocationResult:
-    """Outcome of one allocation (leaves carry the batch as leading axes).
-
-    Attributes:
-        thrust_n: ``(..., N)`` thrust per thruster, N; always within ``[lb, ub]``.
-        wrench: ``(..., 3)`` achieved ``A @ thrust_n``: ``(f_x N, f_y N, tau N m)``.
-        residual: ``(..., 3)`` ``b - wrench`` (``b`` replaced by 0 if not finite).
-        residual_norm: ``(...)`` ``|W^(1/2) residual|``, N (weighted).
-        saturated: ``(...)`` bool, ``b`` not reachable within the tolerance (or not finite).
-        finite_demand: ``(...)`` bool, ``b`` had only finite entries.
-        dual: ``(..., 3)`` multiplier ``lam`` of ``A x = b`` in the original units:
-            ``thrust_n == clip(A' dual, lb, ub)``; reuse as ``dual0`` to warm start.
-        iterations: ``(...)`` int32. With ``track_iterations``, the steps until the
-            thrusts stopped moving (by more than ``settle_tol``; the budget if they
-            never did); otherwise the budget.
-        converged: ``(...)`` bool, the answer is certified to the tolerance: the
-            demand is met (weighted residual within ``tolerance`` of one thruster's
-            reach), or the duality gap of the projection onto the reachable set is
-            within ``tolerance`` times the residual (no reachable wrench lies
-            further towards ``b``). ``False``: the budget ran out (hard layouts in
-            float32, docs/allocation.md) or the bounds were invalid.
-        bounds_ok: ``(...)`` bool, ``lb <= ub`` held (only traced bounds can fail:
-            concrete ones raise).
-    """
-
-    thrust_n: Float[Array, "*batch thrusters"]
-    wrench: Float[Array, "*batch 3"]
-    residual: Float[Array, "*batch 3"]
-    residual_norm: Float[Array, "*batch"]
-    saturated: Bool[Array, "*batch"]
-    finite_demand: Bool[Array, "*batch"]
-    dual: Float[Array, "*batch 3"]
-    iterations: Int[Array, "*batch"]
-    converged: Bool[Array, "*batch"]
-    bounds_ok: Bool[Array, "*batch"]
-
-
-def default_weights(a: Float[ArrayLike, "*batch 3 thrusters"]) -> Float[Array, "*batch 3"]:
-    """``(1, 1, 1 / L^2)`` with ``L`` the RMS torque arm of the columns of ``a``.
-
-    Args:
-        a: ``(..., 3, N)`` wrench matrix (rows N, N, N m per N of thrust).
-
-    Returns:
-        ``(..., 3)`` weights; ``L`` is floored at :data:`MIN_TORQUE_ARM_M` and falls
-        back to 1 m for a layout with no torque (or no force) at all, where the
-        weight cannot change the answer.
-    """
-    a = jnp.asarray(a)
-    force2 = jnp.sum(a[..., 0, :] ** 2 + a[..., 1, :] ** 2, axis=-1)
-    torque2 = jnp.sum(a[..., 2, :] ** 2, axis=-1)
-    ok = (force2 > 0) & (torque2 > 0)
-    arm2 = jnp.where(ok, torque2 / jnp.where(ok, force2, 1), 1)
-    arm2 = jnp.maximum(arm2, MIN_TORQUE_ARM_M**2)
-    one = jnp.ones_like(arm2)
-    return jnp.stack([one, one, 1 / arm2], axis=-1)
 
 
 def _check_bounds(lb, ub) -> None:
