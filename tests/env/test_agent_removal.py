@@ -7,12 +7,14 @@ and succeed."""
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from env_case import fresh
+from env_case import fresh, quiet_events
 from formation.scenario import ScenarioError, loads
-from formation.tasks import Failure
+from formation.tasks import TASKS, Failure
+from formation.world import default_world_params, initial_world_state
 
 #: ``a`` and ``b`` rest 0.4 m apart at the centre; ``g`` rests 1.3 m away on a
 #: nearly empty tank and fires every valve, so it grounds within a few steps.
@@ -101,34 +103,17 @@ def _phase(phase: str):
 
 def _grounded(*who):
     """World params and a state of ROW with the agents ``who`` grounded."""
-    import jax.numpy as jnp
-
-    from formation.world import default_world_params, initial_world_state
-
     wp = default_world_params(3, jnp.float32)
     ws = initial_world_state(wp, jnp.asarray(ROW, jnp.float32), 200.0)
     return wp, ws.replace(sliders=ws.sliders.replace(grounded=jnp.asarray([i in who for i in range(3)])))
 
 
 def _judge(phase: str, mode: str, *who, t=1.0):
-    """``(failure code, metrics)`` of the phase's first step with ``who`` grounded."""
-    import jax.numpy as jnp
-
-    from formation.tasks import TASKS
-    from formation.world import StepEvents
-
+    """``(failure code, metrics, success)`` of the phase's first step with ``who`` grounded."""
     ph = _phase(f'{phase}\nagent_failure = "{mode}"')
     wp, ws = _grounded(*who)
-    z, zi = jnp.zeros((3,), bool), jnp.zeros((3,), jnp.int32)
-    events = StepEvents(
-        collided_with=jnp.zeros((3, 3), bool), collision_count=zi, touching=jnp.zeros((3, 3), bool),
-        pair_contact_events=jnp.zeros((3, 3), jnp.int32), contact_event_count=zi, impact_speed_m_s=jnp.zeros((3, 3)),
-        min_separation_m=jnp.full((3, 3), jnp.inf), edge_hit=z, edge_event_count=zi, grounded=ws.sliders.grounded,
-        newly_grounded=ws.sliders.grounded, lost=z, newly_lost=z, saturated=z, air_used_kg=jnp.zeros((3,)),
-        valve_open_fraction=jnp.zeros((3, 8)), thrust_mean_n=jnp.zeros((3, 8)),
-    )  # fmt: skip
     task = TASKS[ph.task]
-    _, r = task.step(ph.criteria, task.init(ph.criteria, wp, ws), wp, ws, events, jnp.asarray(t))
+    _, r = task.step(ph.criteria, task.init(ph.criteria, wp, ws), wp, ws, quiet_events(ws), jnp.asarray(t))
     return int(r.failure), {k: float(v) for k, v in r.metrics.items()}, bool(r.success)
 
 

@@ -10,9 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from formation.env import FormationEnv, make_config
+from env_case import fly_fixed, scripted
+
 from formation.env.costs import COST_KEYS, price
-from formation.scenario import loads
 
 #: ``a`` and ``b`` close head-on at 0.3 + 0.3 m/s; ``c`` drifts into the right
 #: bumper at 0.3 m/s; nobody fires (duty 0): only the bearings draw air.
@@ -51,19 +51,10 @@ COSTS_ONLY = dict(task=0.0, progress=0.0, success_bonus=0.0, failure_penalty=0.0
 
 @pytest.fixture(scope="module")
 def bump():
-    env = FormationEnv(loads(BUMP_TOML, source="bump"), make_config(action_mode="duty", **COSTS_ONLY))
-    actions = jnp.zeros((3, env.n_thrusters))
-
-    def run(key):
-        _, state = env.reset(key)
-
-        def body(state, k):
-            _, state, rew, _, _, info = env.step(k, state, actions)
-            return state, (rew, {k: info[k] for k in COST_KEYS})
-
-        return jax.lax.scan(body, state, jax.random.split(key, STEPS))
-
-    final, (rew, costs) = jax.device_get(jax.jit(run)(jax.random.PRNGKey(0)))
+    env = scripted(BUMP_TOML, "bump", **COSTS_ONLY)
+    key = jax.random.PRNGKey(0)
+    keep = lambda obs, state, rew, term, trunc, info: (rew, {k: info[k] for k in COST_KEYS})  # noqa: E731
+    _, final, (rew, costs) = fly_fixed(env, jnp.zeros((3, env.n_thrusters)), jax.random.split(key, STEPS), keep, key=key)
     return env, final, np.asarray(rew), {k: np.asarray(v) for k, v in costs.items()}
 
 

@@ -12,13 +12,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from env_case import SMALL, adapter
+from env_case import SMALL, adapter, fly_fixed, scripted
 
 from formation import shapes
-from formation.env import AutoReset, FormationEnv, make_config
+from formation.env import AutoReset
 from formation.env.costs import COST_KEYS, price
 from formation.env.functional import NEXT_START_TAG
-from formation.scenario import loads
 from formation.tasks import Failure
 
 #: Agreement of the documented reward formula with the env's reward (float64).
@@ -60,20 +59,12 @@ STEPS = TIMEOUT_STEP + 3
 
 @pytest.fixture(scope="module")
 def sticky():
-    env = AutoReset(FormationEnv(loads(STICKY_TOML, source="sticky"), make_config(action_mode="duty")))
+    env = AutoReset(scripted(STICKY_TOML, "sticky"))
     key = jax.random.PRNGKey(0)
     obs0, state = env.reset(key)
-    actions = jnp.zeros((3, 8)).at[G].set(1.0)
-
-    def run(state):
-        def body(state, k):
-            obs, state, rew, term, trunc, info = env.step(k, state, actions)
-            return state, (obs, rew, term, trunc, info, state.terminated, state.step)
-
-        return jax.lax.scan(body, state, jax.random.split(jax.random.PRNGKey(1), STEPS))
-
-    final, out = jax.jit(run)(state)
-    obs, rew, term, trunc, info, terminated, step = jax.device_get(out)
+    keep = lambda obs, state, rew, term, trunc, info: (obs, rew, term, trunc, info, state.terminated, state.step)  # noqa: E731
+    _, final, out = fly_fixed(env, jnp.zeros((3, 8)).at[G].set(1.0), jax.random.split(jax.random.PRNGKey(1), STEPS), keep, state=state)
+    obs, rew, term, trunc, info, terminated, step = out
     return dict(env=env, key=key, obs0=obs0, final=final, obs=obs, rew=rew, term=term, trunc=trunc,
                 info=info, terminated=terminated, step=step)
 
