@@ -136,8 +136,9 @@ def bench_functional(scenario: str, sizes, n_steps: int, repeats: int) -> list[t
     return rows
 
 
-def _time_vec(vec, n_steps: int) -> float:
-    """Agent-steps/s of a vector env under random actions (after a warm-up)."""
+def _time_vec(vec, n_steps: int) -> tuple[float, float]:
+    """Agent-steps/s of a vector env under random actions (after a warm-up),
+    and agent-steps per CPU-second of the process."""
     import numpy as np
 
     rng = np.random.default_rng(0)
@@ -151,10 +152,11 @@ def _time_vec(vec, n_steps: int) -> float:
     vec.reset()
     for _ in range(5):
         vec.step(actions())
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(n_steps):
         vec.step(actions())
-    return vec.num_envs * n_steps / (time.perf_counter() - t0)
+    n = vec.num_envs * n_steps
+    return n / (time.perf_counter() - t0), n / (time.process_time() - c0)
 
 
 def _time_ppo(vec, timesteps: int, ppo: dict) -> tuple[float, float, float]:
@@ -181,7 +183,7 @@ def _time_ppo(vec, timesteps: int, ppo: dict) -> tuple[float, float, float]:
     return timesteps / dt, spent[0] / dt, timesteps / cpu
 
 
-def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: int, ppo: dict) -> list[tuple[str, int, float, float, float, float]]:
+def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: int, ppo: dict) -> list[tuple]:
     from formation.env.sb3_vec import FormationVecEnv
     from policies.train_sb3 import make_vec_env
 
@@ -192,9 +194,9 @@ def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: in
     ):
         vec = make()
         steps = n_steps if "Formation" in name else max(n_steps // 10, 20)
-        env_rate = _time_vec(vec, steps)
+        env_rate, env_cpu = _time_vec(vec, steps)
         ppo_rate, update_share, ppo_cpu = _time_ppo(vec, ppo_steps, ppo) if ppo_steps else (float("nan"),) * 3
-        rows.append((name, vec.num_envs, env_rate, ppo_rate, update_share, ppo_cpu))
+        rows.append((name, vec.num_envs, env_rate, ppo_rate, update_share, env_cpu, ppo_cpu))
         vec.close()
     return rows
 
@@ -246,11 +248,14 @@ def main(argv=None) -> int:
         rows = bench_sb3(args.sb3_scenario, args.sb3_mode, args.sb3_envs, args.sb3_steps, args.sb3_ppo_steps, ppo)
         print(f"\nSB3 vector envs ({args.sb3_scenario}, {args.sb3_mode} mode, {args.sb3_envs} environments), agent-steps/s, same run")
         print(f"PPO (both paths): MlpPolicy, {ppo}, {args.sb3_ppo_steps} timesteps timed; torch threads {torch.get_num_threads()}")
-        print(f"{'vector env':46s} {'sub-envs':>8s} {'env step':>10s} {'PPO learn':>10s} {'update share':>13s} {'PPO per CPU-s':>14s}")
-        for name, n, env_rate, ppo_rate, share, cpu_rate in rows:
-            print(f"{name:46s} {n:8d} {env_rate:10.0f} {ppo_rate:10.0f} {share:13.0%} {cpu_rate:14.0f}")
-        (_, _, e0, p0, _, c0), (_, _, e1, p1, _, c1) = rows
-        print(f"{'ratio (batched / SuperSuit)':46s} {'':8s} {e1 / e0:9.1f}x {p1 / p0:9.1f}x {'':13s} {c1 / c0:13.1f}x")
+        print("per s: wall clock; per CPU-s: the process's CPU time (every thread), steadier under load")
+        head = ("env step/s", "PPO learn/s", "update share", "env per CPU-s", "PPO per CPU-s")
+        print(f"{'vector env':46s} {'sub-envs':>8s} " + " ".join(f"{h:>13s}" for h in head))
+        for name, n, env_rate, ppo_rate, share, env_cpu, ppo_cpu in rows:
+            print(f"{name:46s} {n:8d} {env_rate:13.0f} {ppo_rate:13.0f} {share:13.0%} {env_cpu:13.0f} {ppo_cpu:13.0f}")
+        a, b = rows
+        ratio = [b[k] / a[k] for k in (2, 3)] + [float("nan")] + [b[k] / a[k] for k in (5, 6)]
+        print(f"{'ratio (batched / SuperSuit)':46s} {'':8s} " + " ".join("" .rjust(13) if r != r else f"{r:12.1f}x" for r in ratio))
     return 0
 
 
