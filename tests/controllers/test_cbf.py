@@ -8,18 +8,18 @@ jax.config.update("jax_enable_x64", True)
 
 import math
 
+import controller_case as case
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from controller_case import CONTROL_DT_S
 
 from formation.controllers import POLICIES, cbf
 from formation.controllers.cbf import DEFAULT_DISTANCE_M
 from formation.params import PAPER_DIAMETER_M
-from formation.tasks.base import PolicyContext
-from formation.world import Observation
 
 MASS_KG, INERTIA_KG_M2 = 4.436, 1.092
-CONTROL_DT_S, SUBSTEPS = 0.5, 50
+SUBSTEPS = 50
 #: Separation lost to the zero-order hold of the 0.5 s control step and to the
 #: few Dykstra passes, m (the barrier holds at the control instants).
 SEPARATION_TOL_M = 0.02
@@ -28,56 +28,15 @@ SEPARATION_TOL_M = 0.02
 PROJECTION_TOL = 2e-3
 
 
-def _gains(name, **over):
-    p = POLICIES[name]
-    g = {k: v.default for k, v in p.gains.items()}
-    g.update(over)
-    return p.arrays(g, {"dtype": jnp.float64, "n_steps": 100, "control_dt_s": CONTROL_DT_S})
-
-
-def _obs(pose, vel, rho, nu, index, mask):
-    return Observation(
-        neighbour_position_m=jnp.asarray(rho, jnp.float64),
-        neighbour_heading_rad=jnp.zeros(len(index)),
-        neighbour_velocity_m_s=jnp.asarray(nu, jnp.float64),
-        neighbour_mask=jnp.asarray(mask),
-        neighbour_index=jnp.asarray(index, jnp.int32),
-        pose=jnp.asarray(pose, jnp.float64),
-        velocity=jnp.asarray(vel, jnp.float64),
-        pressure_bar=jnp.asarray(200.0),
-        grounded=jnp.asarray(False),
-        lost=jnp.asarray(False),
-    )
-
-
-def _ctx(index, ref, n_agents):
-    z = jnp.zeros(3)
-    return PolicyContext(
-        index=jnp.asarray(index, jnp.int32),
-        active=jnp.asarray(True),
-        ref_pose=jnp.asarray(ref, jnp.float64),
-        ref_velocity=z,
-        ref_accel=z,
-        formation_offset_m=jnp.zeros((n_agents, 2)),
-        formation_rate_m_s=jnp.zeros((n_agents, 2)),
-        leader=jnp.asarray(-1, jnp.int32),
-        partner=jnp.asarray(-1, jnp.int32),
-        port_angle_rad=jnp.asarray(0.0),
-        partner_port_angle_rad=jnp.asarray(0.0),
-        phase_time_s=jnp.asarray(0.0),
-        step=jnp.asarray(0, jnp.int32),
-    )
-
-
 def test_filter_is_exact_no_op_when_far_apart_or_off():
-    g = _gains("pose_pd", cbf=1.0)
+    g = case.gains("pose_pd", cbf=1.0)
     wrench = jnp.asarray([0.6, -0.3, 0.1])
     # 2 m away, closing at 0.15 m/s: the condition holds with room to spare.
-    obs = _obs([1.0, 1.0, 0.3], [0.15, 0, 0], [[2.0, 0.0], [0.0, -1.5]], [[-0.15, 0.0], [0.0, 0.0]], [1, 2], [True, True])
+    obs = case.observation([1.0, 1.0, 0.3], [0.15, 0, 0], [[2.0, 0.0], [0.0, -1.5]], [[-0.15, 0.0], [0.0, 0.0]], index=[1, 2], mask=[True, True])
     np.testing.assert_array_equal(cbf.filter_wrench(g, obs, wrench), wrench)
     # Off: untouched even when about to collide.
-    near = _obs([1.0, 1.0, 0.0], [0.15, 0, 0], [[0.4, 0.0], [0, 0]], [[-0.15, 0.0], [0, 0]], [1, -1], [True, False])
-    off = _gains("pose_pd")
+    near = case.observation([1.0, 1.0, 0.0], [0.15, 0, 0], [[0.4, 0.0], [0, 0]], [[-0.15, 0.0], [0, 0]], index=[1, -1], mask=[True, False])
+    off = case.gains("pose_pd")
     np.testing.assert_array_equal(cbf.filter_wrench(off, near, wrench), wrench)
     # A masked slot is ignored, however near.
     hidden = near.replace(neighbour_mask=jnp.asarray([False, False]))
@@ -85,10 +44,10 @@ def test_filter_is_exact_no_op_when_far_apart_or_off():
 
 
 def test_one_neighbour_is_the_closed_form_projection():
-    g = _gains("pose_pd", cbf=1.0, max_force_n=10.0)  # no clipping, to see the projection itself
+    g = case.gains("pose_pd", cbf=1.0, max_force_n=10.0)  # no clipping, to see the projection itself
     rho, nu = np.array([[0.5, 0.1]]), np.array([[-0.2, 0.0]])
     wrench = jnp.asarray([0.5, 0.0, 0.0])  # pushing toward the neighbour
-    out = cbf.filter_wrench(g, _obs([1.0, 1.0, 0.0], [0.2, 0, 0], rho, nu, [1], [True]), wrench)
+    out = cbf.filter_wrench(g, case.observation([1.0, 1.0, 0.0], [0.2, 0, 0], rho, nu, index=[1], mask=[True]), wrench)
     n, c = cbf.constraints(g, jnp.asarray(rho), jnp.asarray(nu), jnp.asarray([True]))
     a = np.asarray(wrench[:2]) / MASS_KG
     n0, c0 = np.asarray(n[0]), float(c[0])
@@ -112,13 +71,13 @@ def _nearest_feasible(a, n, c):
 
 
 def test_several_neighbours_is_the_nearest_safe_command():
-    g = _gains("formation_consensus", cbf=1.0, max_force_n=10.0)
+    g = case.gains("formation_consensus", cbf=1.0, max_force_n=10.0)
     # Two neighbours ahead (one to the left), one behind far away, closing.
     rho = np.array([[0.6, 0.05], [0.45, 0.45], [-1.5, 0.0]])
     nu = np.array([[-0.12, 0.0], [-0.05, -0.08], [0.1, 0.0]])
     mask = jnp.asarray([True, True, True])
     wrench = jnp.asarray([0.8, 0.3, 0.0])
-    out = cbf.filter_wrench(g, _obs([1.0, 1.0, 0.0], [0, 0, 0], rho, nu, [1, 2, 3], mask), wrench)
+    out = cbf.filter_wrench(g, case.observation([1.0, 1.0, 0.0], [0, 0, 0], rho, nu, index=[1, 2, 3], mask=mask), wrench)
     n, c = (np.asarray(x) for x in cbf.constraints(g, jnp.asarray(rho), jnp.asarray(nu), mask))
     a = np.asarray(out[:2]) / MASS_KG
     a0 = np.asarray(wrench[:2]) / MASS_KG
@@ -132,7 +91,7 @@ def _fly_head_on(policy, seconds=60.0, lateral_m=0.0, **gains):
     tracking the other's start with ``policy``; perfect relative sensing.
     Returns the smallest centre distance (m) and the final positions."""
     p = POLICIES[policy]
-    g = _gains(policy, **gains)
+    g = case.gains(policy, **gains)
     step = jax.jit(lambda obs, ctx, s: p.step(g, obs, ctx, s))
     x = np.array([[1.0, 2.0, 0.0], [3.0, 2.0 + lateral_m, math.pi]])
     v = np.zeros((2, 3))
@@ -150,8 +109,8 @@ def _fly_head_on(policy, seconds=60.0, lateral_m=0.0, **gains):
             nu = np.zeros((2, 2))
             rho[j] = to_body @ (x[j, :2] - x[i, :2])
             nu[j] = to_body @ (v[j, :2] - v[i, :2])
-            obs = _obs(x[i], vb, rho, nu, [j if k == j else -1 for k in range(2)], [k == j for k in range(2)])
-            w, states[i] = step(obs, _ctx(i, goals[i], 2), states[i])
+            obs = case.observation(x[i], vb, rho, nu, index=[j if k == j else -1 for k in range(2)], mask=[k == j for k in range(2)])
+            w, states[i] = step(obs, case.context(i, goals[i], n_agents=2), states[i])
             w = np.asarray(w)
             forces.append((np.array([[c, -s], [s, c]]) @ w[:2], w[2]))
         for _ in range(SUBSTEPS):
@@ -180,11 +139,11 @@ def test_head_on_slightly_offset_passes_and_arrives():
 
 def test_safe_force_stays_within_the_force_limit():
     """The projection seeks the safe force among those the controller may ask (the disc)."""
-    g = _gains("consensus_rendezvous", cbf=1.0)
+    g = case.gains("consensus_rendezvous", cbf=1.0)
     rho = np.array([[0.5, 0.05], [0.45, 0.45]])
     nu = np.array([[-0.12, 0.0], [-0.05, -0.08]])
     wrench = jnp.asarray([0.8, 0.0, 0.0])
-    out = cbf.filter_wrench(g, _obs([1.0, 1.0, 0.0], [0, 0, 0], rho, nu, [1, 2], jnp.asarray([True, True])), wrench)
+    out = cbf.filter_wrench(g, case.observation([1.0, 1.0, 0.0], [0, 0, 0], rho, nu, index=[1, 2], mask=jnp.asarray([True, True])), wrench)
     assert np.linalg.norm(out[:2]) <= float(g["max_force_n"]) * (1 + 1e-6)
     n, c = (np.asarray(x) for x in cbf.constraints(g, jnp.asarray(rho), jnp.asarray(nu), jnp.asarray([True, True])))
     assert np.all(n @ (np.asarray(out[:2]) / MASS_KG) >= c - PROJECTION_TOL)  # reachable here: both hold

@@ -7,13 +7,13 @@ jax.config.update("jax_enable_x64", True)
 
 import math
 
+import controller_case as case
 import jax.numpy as jnp
 import numpy as np
+from controller_case import A
 
 from formation.controllers import POLICIES
 from formation.controllers.estimator import init_state, update
-
-from tests.controllers.test_policies import A, _ctx, _gains, _obs
 
 G_M_S2 = 9.80665
 TILT_RAD = 1.0e-3  # the stress suite's largest tilt
@@ -31,14 +31,14 @@ def _fly_tilted(name, seconds=120.0, **gains):
     """Ideal planar rigid body holding (2, 2) under a constant push g * tilt along x,
     the controller's state carried step to step (as the rollout does)."""
     p = POLICIES[name]
-    g = _gains(name, **gains)
+    g = case.gains(name, **gains)
     step = jax.jit(lambda obs, ctx, s: p.step(g, obs, ctx, s))
     s = p.init(g, A, jnp.float64)
     m = 4.436
     x = np.array([2.0, 2.0, 0.0])
     v = np.zeros(3)
     for _ in range(int(seconds / DT_S)):
-        w, s = step(_obs(x, v), _ctx(), s)
+        w, s = step(case.observation(x, v), case.context(), s)
         w = np.asarray(w)
         for _ in range(50):
             v[:2] += (w[:2] / m + [G_M_S2 * TILT_RAD, 0.0]) * 0.01
@@ -65,7 +65,7 @@ def test_filter_smooths_and_coasts_a_neighbour_through_dropouts():
     then not at all: the filter beats the raw noise, and coasts it on its velocity
     until coast_s, when it leaves the mask. With a model noise below the default
     (a neighbour that does not manoeuvre) the coasting beats a stale hold."""
-    g = _gains("pose_pd", est_accel_psd=COAST_PSD)
+    g = case.gains("pose_pd", est_accel_psd=COAST_PSD)
     rng = np.random.default_rng(0)
     s = init_state(A, jnp.float64)
     vel = np.array([0.02, 0.0])
@@ -75,9 +75,9 @@ def test_filter_smooths_and_coasts_a_neighbour_through_dropouts():
         truth = np.array([0.5, 0.2]) + vel * k * DT_S
         seen = k < 40
         rho = truth + 0.02 * rng.standard_normal(2)
-        obs = _obs([2.0, 2.0, 0.0], rho=[rho, [0.0, 0.0]], nu=[vel + 0.02 * rng.standard_normal(2), [0.0, 0.0]],
+        obs = case.observation([2.0, 2.0, 0.0], rho=[rho, [0.0, 0.0]], nu=[vel + 0.02 * rng.standard_normal(2), [0.0, 0.0]],
                    index=[1, -1], mask=[seen, False])
-        f, s = _update(g, obs, _ctx(), s)
+        f, s = _update(g, obs, case.context(), s)
         if 20 <= k < 40:
             errs_f.append(np.linalg.norm(np.asarray(f.neighbour_position_m[1]) - truth))
             errs_raw.append(np.linalg.norm(rho - truth))
@@ -99,15 +99,15 @@ def test_docking_heading_tracks_a_spinning_target_without_lag():
     rate = math.radians(3.0)
     p = POLICIES["docking_approach"]
     for ff, expect_zero in ((1.0, True), (0.0, False)):
-        g = _gains("docking_approach", feedforward_rate=ff)
+        g = case.gains("docking_approach", feedforward_rate=ff)
         step = jax.jit(lambda obs, ctx, s, g=g: p.step(g, obs, ctx, s))
         s = p.init(g, A, jnp.float64)
         # The relative heading stays 0 while both turn at `rate`: the filter learns
         # a relative rate of 0, and the target's rate is the own gyro's.
         for _ in range(10):
-            obs = _obs([1.0, 2.0, 0.0], vel=[0.0, 0.0, rate], rho=[[0.6, 0.0], [0.0, 0.0]], dpsi=[0.0, 0.0],
+            obs = case.observation([1.0, 2.0, 0.0], vel=[0.0, 0.0, rate], rho=[[0.6, 0.0], [0.0, 0.0]], dpsi=[0.0, 0.0],
                        index=[1, -1], mask=[True, False])
-            w, s = step(obs, _ctx(partner=1, port=0.0, pport=math.pi), s)
+            w, s = step(obs, case.context(partner=1, port=0.0, pport=math.pi), s)
         torque = float(w[2])
         if expect_zero:
             assert abs(torque) < 1e-3

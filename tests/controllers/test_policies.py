@@ -6,70 +6,25 @@ jax.config.update("jax_enable_x64", True)
 
 import math
 
+import controller_case as case
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from formation.tasks.base import PolicyContext
-from formation.thrusters import DIRECTED_MOTIONS, MOTION_NAMES
-from formation.world import Observation
 from formation.controllers import POLICIES, rc_schedule
-
-A, K = 3, 2
-
-
-def _gains(name, **over):
-    p = POLICIES[name]
-    g = {k: v.default for k, v in p.gains.items()}
-    g.update(over)
-    return p.arrays(g, {"dtype": jnp.float64, "n_steps": 100, "control_dt_s": 0.5})
-
-
-def _obs(pose, vel=None, rho=None, nu=None, dpsi=None, index=None, mask=None):
-    """One agent's observation."""
-    return Observation(
-        neighbour_position_m=jnp.zeros((K, 2)) if rho is None else jnp.asarray(rho, jnp.float64),
-        neighbour_heading_rad=jnp.zeros((K,)) if dpsi is None else jnp.asarray(dpsi, jnp.float64),
-        neighbour_velocity_m_s=jnp.zeros((K, 2)) if nu is None else jnp.asarray(nu, jnp.float64),
-        neighbour_mask=jnp.zeros((K,), bool) if mask is None else jnp.asarray(mask),
-        neighbour_index=jnp.full((K,), -1, jnp.int32) if index is None else jnp.asarray(index, jnp.int32),
-        pose=jnp.asarray(pose, jnp.float64),
-        velocity=jnp.zeros(3) if vel is None else jnp.asarray(vel, jnp.float64),
-        pressure_bar=jnp.asarray(200.0),
-        grounded=jnp.asarray(False),
-        lost=jnp.asarray(False),
-    )
-
-
-def _ctx(index=0, ref=(2.0, 2.0, 0.0), partner=-1, port=0.0, pport=0.0, step=0, t=0.0):
-    z = jnp.zeros(3)
-    return PolicyContext(
-        index=jnp.asarray(index, jnp.int32),
-        active=jnp.asarray(True),
-        ref_pose=jnp.asarray(ref, jnp.float64),
-        ref_velocity=z,
-        ref_accel=z,
-        formation_offset_m=jnp.zeros((A, 2)),
-        formation_rate_m_s=jnp.zeros((A, 2)),
-        leader=jnp.asarray(-1, jnp.int32),
-        partner=jnp.asarray(partner, jnp.int32),
-        port_angle_rad=jnp.asarray(port, jnp.float64),
-        partner_port_angle_rad=jnp.asarray(pport, jnp.float64),
-        phase_time_s=jnp.asarray(t, jnp.float64),
-        step=jnp.asarray(step, jnp.int32),
-    )
+from formation.thrusters import DIRECTED_MOTIONS, MOTION_NAMES
 
 
 def test_registry_and_outputs_under_jit_and_vmap():
     assert set(POLICIES) >= {"idle", "pose_pd", "pose_lqr", "consensus_rendezvous", "formation_consensus", "docking_approach", "rc_script", "ramp_wrench"}
-    obs = jax.tree.map(lambda x: jnp.stack([x] * 4), _obs([1.0, 1.0, 0.3]))
-    ctx = jax.tree.map(lambda x: jnp.stack([x] * 4), _ctx())
+    obs = jax.tree.map(lambda x: jnp.stack([x] * 4), case.observation([1.0, 1.0, 0.3]))
+    ctx = jax.tree.map(lambda x: jnp.stack([x] * 4), case.context())
     for name, p in POLICIES.items():
         if name in ("trained", "trained_motion"):
             # A trained actor accepts only the observation size it was trained
             # on; tests/env/test_trained_policy.py flies it on its scenario.
             continue
-        out = jax.jit(jax.vmap(p.act, in_axes=(None, 0, 0)))(_gains(name), obs, ctx)
+        out = jax.jit(jax.vmap(p.act, in_axes=(None, 0, 0)))(case.gains(name), obs, ctx)
         if p.output == "wrench":
             assert out.shape == (4, 3), name
             assert np.all(np.isfinite(out)), name
@@ -80,7 +35,7 @@ def test_registry_and_outputs_under_jit_and_vmap():
 def _fly_double_integrator(name, pose0, seconds=60.0, **gains):
     """Ideal planar rigid body (no thrusters) under a pose tracker, 0.5 s ZOH."""
     p = POLICIES[name]
-    g = _gains(name, **gains)
+    g = case.gains(name, **gains)
     act = jax.jit(lambda obs, ctx: p.act(g, obs, ctx))
     m, inertia = 4.436, 1.092
     x = np.array(pose0, float)
@@ -88,7 +43,7 @@ def _fly_double_integrator(name, pose0, seconds=60.0, **gains):
     for _ in range(int(seconds / 0.5)):
         c, s = math.cos(x[2]), math.sin(x[2])
         vb = [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]]
-        w = np.asarray(act(_obs(x, vb), _ctx()))
+        w = np.asarray(act(case.observation(x, vb), case.context()))
         f = np.array([c * w[0] - s * w[1], s * w[0] + c * w[1]])
         for _ in range(50):
             v[:2] += f / m * 0.01
@@ -114,29 +69,29 @@ def test_lqr_gains_closed_form():
 
 def test_rendezvous_uses_relative_sensing_only():
     p = POLICIES["consensus_rendezvous"]
-    g = _gains("consensus_rendezvous")
+    g = case.gains("consensus_rendezvous")
     kw = dict(rho=[[1.0, 0.2], [0.3, -1.0]], nu=[[0.01, 0.0], [0.0, 0.02]], index=[1, 2], mask=[True, True])
-    w1 = p.act(g, _obs([1.0, 1.0, 0.2], **kw), _ctx())
-    w2 = p.act(g, _obs([3.0, 0.5, 0.2], **kw), _ctx(ref=(0.0, 0.0, 1.0)))  # own position, reference: ignored
+    w1 = p.act(g, case.observation([1.0, 1.0, 0.2], **kw), case.context())
+    w2 = p.act(g, case.observation([3.0, 0.5, 0.2], **kw), case.context(ref=(0.0, 0.0, 1.0)))  # own position, reference: ignored
     np.testing.assert_allclose(w1[:2], w2[:2])
     assert w1[0] > 0  # pulled toward the neighbours
-    none = p.act(g, _obs([1.0, 1.0, 0.2]), _ctx())
+    none = p.act(g, case.observation([1.0, 1.0, 0.2]), case.context())
     np.testing.assert_allclose(none[:2], 0.0)
 
 
 def test_docking_approach_closes_along_the_axis():
     p = POLICIES["docking_approach"]
-    g = _gains("docking_approach")
+    g = case.gains("docking_approach")
     # Target 1.5 m straight ahead, same heading, its port at 180 deg faces us.
-    obs = _obs([1.0, 2.0, 0.0], rho=[[1.5, 0.0], [0, 0]], index=[1, -1], mask=[True, False])
-    w = p.act(g, obs, _ctx(partner=1, port=0.0, pport=math.pi))
+    obs = case.observation([1.0, 2.0, 0.0], rho=[[1.5, 0.0], [0, 0]], index=[1, -1], mask=[True, False])
+    w = p.act(g, obs, case.context(partner=1, port=0.0, pport=math.pi))
     assert w[0] > 0 and abs(w[1]) < 1e-6 and abs(w[2]) < 1e-6
     # Closing at the contact speed, 5 mm from contact: nothing more to ask.
-    obs = _obs([1.0, 2.0, 0.0], rho=[[0.355, 0.0], [0, 0]], nu=[[-0.02, 0.0], [0, 0]], index=[1, -1], mask=[True, False])
-    w = p.act(g, obs, _ctx(partner=1, port=0.0, pport=math.pi))
+    obs = case.observation([1.0, 2.0, 0.0], rho=[[0.355, 0.0], [0, 0]], nu=[[-0.02, 0.0], [0, 0]], index=[1, -1], mask=[True, False])
+    w = p.act(g, obs, case.context(partner=1, port=0.0, pport=math.pi))
     assert abs(w[0]) < 0.01
     # Partner not seen: silent.
-    w = p.act(g, _obs([1.0, 2.0, 0.0]), _ctx(partner=1, port=0.0, pport=math.pi))
+    w = p.act(g, case.observation([1.0, 2.0, 0.0]), case.context(partner=1, port=0.0, pport=math.pi))
     np.testing.assert_allclose(w, 0.0)
 
 
@@ -151,8 +106,8 @@ def test_rc_schedule_valve_fraction():
 
 def test_ramp_is_piecewise_linear_on_all_channels():
     p = POLICIES["ramp_wrench"]
-    g = _gains("ramp_wrench", knots_s=(0.0, 2.0, 4.0), values=(0.0, 1.0, -1.0), scale=(0.1, 0.2, 0.3))
-    w = p.act(g, _obs([1, 1, 0]), _ctx(t=1.0))
+    g = case.gains("ramp_wrench", knots_s=(0.0, 2.0, 4.0), values=(0.0, 1.0, -1.0), scale=(0.1, 0.2, 0.3))
+    w = p.act(g, case.observation([1, 1, 0]), case.context(t=1.0))
     np.testing.assert_allclose(w, [0.05, 0.1, 0.15])
-    w = p.act(g, _obs([1, 1, 0]), _ctx(t=5.0))
+    w = p.act(g, case.observation([1, 1, 0]), case.context(t=5.0))
     np.testing.assert_allclose(w, 0.0)
