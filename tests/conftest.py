@@ -46,6 +46,17 @@ from tiers import ISOLATED, MARKED_TIERS, TORCH_FILES  # noqa: E402
 
 collect_ignore = [] if ISOLATED == "torch" else list(TORCH_FILES)
 
+#: The xdist workers get the files that compile the same programs together, and
+#: the long serial units first (``tests/work_units.py``).
+from work_units import SharedProgramScheduling
+
+
+def pytest_xdist_make_scheduler(config, log):
+    """``--dist loadfile`` (``pyproject.toml``) with the shared-program families kept in one worker."""
+    if config.getvalue("dist") == "loadfile":
+        return SharedProgramScheduling(config, log)
+    return None
+
 
 def pytest_collection_modifyitems(config, items):
     """Keep each tier in its own process."""
