@@ -291,10 +291,9 @@ class FormationParallelEnv(ParallelEnv):
         """Start an episode; returns ``(observations, infos)``.
 
         ``options={"params": p}`` sets the env parameters (as ``params=`` of
-        the constructor) for this episode and the next ones."""
-        unknown = set(options or {}) - {"params"}
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: ['params']")
+        the constructor) for this episode and the next ones. Other keys are
+        ignored (PettingZoo's own ``parallel_api_test`` passes
+        ``{"options": 1}``)."""
         if options and "params" in options:
             self.params = self._check_params(options["params"])
         if seed is not None:

@@ -157,8 +157,8 @@ def test_adapter_rejects_bad_params():
     env = fresh(SMALL)
     with pytest.raises(ValueError, match="unknown env parameters.*air_cost_per_g"):
         env.reset(options={"params": {"air_cost": 1.0}})
-    with pytest.raises(ValueError, match="unknown reset option"):
-        env.reset(options={"parms": {}})
+    env.reset(options={"options": 1})  # other keys are ignored (PettingZoo's parallel_api_test passes this)
+    assert float(env.params.reward.air_cost_per_g) == float(env.fenv.default_params().reward.air_cost_per_g)
     with pytest.raises(TypeError, match="params must be"):
         fresh(SMALL, params=1.0)
     batch = jax.vmap(lambda c: env.fenv.default_params(air_cost_per_g=c))(jnp.zeros(2))
