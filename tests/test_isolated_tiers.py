@@ -13,12 +13,12 @@ from pathlib import Path
 
 import pytest
 
-from tiers import EXPORTED_FILES, ISOLATED, RAY_FILES, TORCH_FILES
+from tiers import ISOLATED, RAY_FILES, TORCH_FILES
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Wall-clock limit of a child, s (a few compiles and a short PPO on a loaded machine).
 CHILD_TIMEOUT_S = 1800
-TIERS = {"torch": (TORCH_FILES, None), "ray": (RAY_FILES, "ray"), "exported": (EXPORTED_FILES, "exported")}
+TIERS = {"torch": (TORCH_FILES, None), "ray": (RAY_FILES, "ray")}
 
 
 def _run_tier(tier: str, slow: bool) -> None:

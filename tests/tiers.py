@@ -9,7 +9,5 @@ ISOLATED = os.environ.get("FORMATION_TEST_ISOLATED", "")
 TORCH_FILES = ("env/test_sb3.py", "env/test_sb3_vec.py", "env/test_torchrl.py")
 #: Files holding tests marked ``ray`` (those run only in the ray tier).
 RAY_FILES = ("sweep/test_sweep.py", "cli/test_cli_errors.py")
-#: Files holding tests marked ``exported`` (programs loaded through jax.export).
-EXPORTED_FILES = ("test_cache.py",)
 #: Marked tiers: marker -> its files.
-MARKED_TIERS = {"ray": RAY_FILES, "exported": EXPORTED_FILES}
+MARKED_TIERS = {"ray": RAY_FILES}
