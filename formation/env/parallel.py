@@ -81,8 +81,11 @@ def kernels(core: FormationEnv):
     inside the kernel (``lax.cond``: the allocator runs only in the wrench
     mode), so every action mode shares the one compiled kernel.
 
-    ``reset`` and ``step`` are jitted once per configuration per process (XLA's
-    persistent cache keeps the compiled code).
+    ``reset`` and ``step`` are traced once per configuration per process (XLA's
+    persistent cache keeps the compiled code, not the traces:
+    ``docs/performance.md``, "Compile time"). The packed layout is read off
+    the state ``reset`` traces, so building and resetting traces ``core.reset``
+    once, not a second time for its shapes.
 
     Both take the env's :class:`~formation.env.params.EnvParams` (traced:
     any values, one compile; the adapter passes its own, ``params=``).
@@ -91,15 +94,22 @@ def kernels(core: FormationEnv):
         ``(reset(key, params) -> (key, buffers, obs), step(key, buffers, wrench,
         duty, use_wrench, params) -> (key, buffers, flat), unpack(buffers) -> EnvState)``.
     """
-    # The packed layout needs a trace of reset: built on first use only, so a
-    # warm start that loads both programs from disk traces nothing.
-    example = functools.cache(lambda: jax.eval_shape(core.reset, jax.random.PRNGKey(0))[1])
-    packer = functools.cache(lambda: Packer(example()))
+    layout: list[Packer] = []
+
+    def packer(state=None) -> Packer:
+        # The layout of the state reset returns: taken from reset's own trace
+        # (tracers carry the shapes and dtypes); traced for alone only if step
+        # or unpack is traced first.
+        if not layout:
+            if state is None:
+                state = jax.eval_shape(core.reset, jax.random.PRNGKey(0))[1]
+            layout.append(Packer(state))
+        return layout[0]
 
     def reset(key, params):
         key, use = jax.random.split(key)
         obs, state = core.reset(use, params)
-        return key, packer().pack(state), obs
+        return key, packer(state).pack(state), obs
 
     def step(key, buffers, wrench, duty, use_wrench, params):
         key, use = jax.random.split(key)
@@ -110,20 +120,6 @@ def kernels(core: FormationEnv):
         parts = [obs, rew, term, trunc] + [info[k] for k in AGENT_INFO] + [info[k] for k in COMMON_INFO]
         return key, packer().pack(state), jnp.concatenate([f32(p) for p in parts])
 
-    def step_specs():
-        spec = jax.ShapeDtypeStruct
-        a, n = core.n_agents, core.n_thrusters
-        key = jax.eval_shape(jax.random.PRNGKey, 0)
-        buffers = jax.eval_shape(packer().pack, example())
-        params = jax.eval_shape(core.default_params)
-        return key, buffers, spec((a, 3), jnp.float32), spec((a, n), jnp.float32), spec((), jnp.bool_), params
-
-    # Plain jit (XLA's persistent cache still holds the compiled code). Not
-    # formation.cache.exported_jit for now: integrated suite runs aborted inside
-    # XLA:CPU's executable (de)serialization of programs loaded through
-    # jax.export (docs/performance.md, "Isolated test tiers"); until that is
-    # understood the adapter traces in every process.
-    del step_specs
     reset_fn = jax.jit(reset)
     step_fn = jax.jit(step)
     unpack = jax.jit(lambda buffers: packer().unpack(buffers))
