@@ -99,10 +99,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="formation-start-") as tmp:
         warm_dir = args.cache or os.path.join(tmp, "warm")
         for i in range(args.cold):
-            cold_dir = os.path.join(tmp, f"cold{i}")
+            # The first cold run fills the warm runs' directory. Not a rename
+            # afterwards: JAX's cache key holds the directory's path (through an
+            # XLA option it derives from it), so moved entries are never hit.
+            first = i == 0 and args.cache is None
+            cold_dir = warm_dir if first else os.path.join(tmp, f"cold{i}")
             rows.append(row("cold", run_child(args.scenario, args.mode, cold_dir, args.repo)))
-            if i == 0 and args.cache is None:
-                os.rename(cold_dir, warm_dir)  # the first cold run fills the warm cache
         if not Path(warm_dir).exists():
             run_child(args.scenario, args.mode, warm_dir, args.repo)
         for _ in range(args.warm):
