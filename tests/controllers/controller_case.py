@@ -4,6 +4,9 @@ every test of ``tests/controllers/``."""
 
 from __future__ import annotations
 
+import functools
+
+import jax
 import jax.numpy as jnp
 
 from formation.controllers import POLICIES
@@ -61,3 +64,11 @@ def context(index=0, ref=(2.0, 2.0, 0.0), n_agents=A, partner=-1, port=0.0, ppor
         phase_time_s=jnp.asarray(t, jnp.float64),
         step=jnp.asarray(step, jnp.int32),
     )
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def act(name, gains, obs, ctx):
+    """``POLICIES[name].act`` as one compiled program per policy and shapes (an
+    eager call compiles each of its operations on its own: 118 small programs,
+    6 s of CPU, for the three calls of the relative-sensing test)."""
+    return POLICIES[name].act(gains, obs, ctx)

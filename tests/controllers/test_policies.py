@@ -68,14 +68,13 @@ def test_lqr_gains_closed_form():
 
 
 def test_rendezvous_uses_relative_sensing_only():
-    p = POLICIES["consensus_rendezvous"]
     g = case.gains("consensus_rendezvous")
     kw = dict(rho=[[1.0, 0.2], [0.3, -1.0]], nu=[[0.01, 0.0], [0.0, 0.02]], index=[1, 2], mask=[True, True])
-    w1 = p.act(g, case.observation([1.0, 1.0, 0.2], **kw), case.context())
-    w2 = p.act(g, case.observation([3.0, 0.5, 0.2], **kw), case.context(ref=(0.0, 0.0, 1.0)))  # own position, reference: ignored
+    w1 = case.act("consensus_rendezvous", g, case.observation([1.0, 1.0, 0.2], **kw), case.context())
+    w2 = case.act("consensus_rendezvous", g, case.observation([3.0, 0.5, 0.2], **kw), case.context(ref=(0.0, 0.0, 1.0)))  # own position, reference: ignored
     np.testing.assert_allclose(w1[:2], w2[:2])
     assert w1[0] > 0  # pulled toward the neighbours
-    none = p.act(g, case.observation([1.0, 1.0, 0.2]), case.context())
+    none = case.act("consensus_rendezvous", g, case.observation([1.0, 1.0, 0.2]), case.context())
     np.testing.assert_allclose(none[:2], 0.0)
 
 

@@ -139,7 +139,7 @@ def test_com_offset_is_recovered_and_reaches_the_scenario(tmp_path):
     from formation.scenario import sample
 
     truth = set_many(TRUTH, {"com_offset": np.array([0.012, -0.008])})
-    log = synthetic.synthesize(truth, COMMANDS[:16], seed=1)
+    log = synthetic.synthesize(truth, COMMANDS, seed=1)  # the fixtures' flight length: the same compiled flight
     result = fit(log, truth.replace(thrusters=TRUTH.thrusters), ("com_offset",))
     np.testing.assert_allclose(result.estimate["com_offset"], [0.012, -0.008], atol=COM_TOL_M)
     path, left_out = report.write_scenario(result, "goto_v1", tmp_path / "com.toml")
