@@ -10,7 +10,9 @@ the ``trained`` / ``trained_motion`` policy, ``path = "<that file>"``) and
 the learning curve beside it as ``<name>_history.npz``: per iteration the
 return, success, air used (g), contact and bumper impulses and impact speed of
 the episodes that ended, and the greedy, random and classical (teacher)
-policies' evaluation. Every log line has the air and contact figures. See
+policies' evaluation (with ``--init-actor``, the curve goes on from that
+actor's own history, ``stage_env_steps`` marking where each stage began).
+Every log line has the air and contact figures. See
 ``docs/env.md`` ("Training").
 """
 
@@ -49,6 +51,19 @@ def _summary(name: str, rec: dict) -> str:
     return (f"{name}: return {np.mean(rec['return']):9.2f}  success {100 * np.mean(rec['success']):5.1f} %  "
             f"air {np.median(rec['air_used_g']):7.2f} g (median/agent)  contacts {np.mean(rec['contacts']):6.2f}  "
             f"edge hits {np.mean(rec['edge_hits']):6.2f}")
+
+
+def continue_history(previous, history: dict) -> dict:
+    """``history`` after the per-iteration curves of ``previous`` (the history of
+    the actor a run started from, ``--init-actor``): ``env_steps`` and
+    ``wall_s`` go on from where it stopped, and ``stage_env_steps`` lists
+    where each stage began (its own, if it had several, then this run's)."""
+    steps0, wall0 = float(previous["env_steps"][-1]), float(previous["wall_s"][-1])
+    out = {k: np.concatenate([np.asarray(previous[k]), np.asarray(v) + {"env_steps": steps0, "wall_s": wall0}.get(k, 0.0)])
+           for k, v in history.items() if k in previous}
+    stages = np.asarray(previous["stage_env_steps"]) if "stage_env_steps" in previous else np.zeros(1)
+    out["stage_env_steps"] = np.append(stages, steps0)
+    return out
 
 
 def main(argv=None) -> int:
@@ -130,6 +145,9 @@ def main(argv=None) -> int:
     saved = {f"eval_trained_{k}": v for k, v in greedy.items()} | {f"eval_random_{k}": v for k, v in rand.items()}
     if classical is not None:
         saved |= {f"eval_classical_{k}": v for k, v in classical.items()}
+    if args.init_actor and (prev := Path(args.init_actor).with_name(Path(args.init_actor).stem + "_history.npz")).exists():
+        with np.load(prev) as h:
+            history = continue_history(h, history)  # the learning curve from the first stage on
     np.savez(out.with_name(out.stem + "_history.npz"), eval_trained=greedy["return"], eval_random=rand["return"], **saved,
              **history)
     print(f"wrote {out}")

@@ -39,10 +39,13 @@ def figure(scenario: str) -> Path:
         if key in h:
             v = float(np.mean(h[key]))
             ax.axhline(v, color=color, ls="--", label=f"{name}: {v:.0f}")
+    for i, x in enumerate(np.asarray(h["stage_env_steps"])[1:] / 1e3 if "stage_env_steps" in h else []):
+        for axis in (ax, bx):  # a run that started from an earlier stage's actor (--init-actor)
+            axis.axvline(x, color="k", lw=0.8, alpha=0.5, label="new stage (other prices)" if i == 0 and axis is ax else None)
     ax.set_ylabel("episode return (per agent)")
     ax.set_yscale("symlog", linthresh=10.0)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="upper right", fontsize=8)
 
     _, meta = weights.read(ROOT / "policies" / "trained" / f"{scenario}_wrench.npz")
     ax.set_title(f"{scenario}: {meta.get('trainer', 'PPO')} from a cloned start", fontsize=10)
