@@ -69,13 +69,12 @@ def _batch_cond(true_fn, false_fn, pred, state, consts):
     @gated.def_vmap
     def _rule(axis_size, in_batched, pred, state, consts):
         pred_batched, state_batched, consts_batched = in_batched
-
-        def lead(tree, batched):
-            return jax.tree.map(lambda x, b: x if b else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x)), tree, batched)
-
-        state, consts = lead(state, state_batched), lead(consts, consts_batched)
+        # Unbatched operands stay unbatched (no broadcast copies of shared
+        # parameters); every output is batched.
+        axes = jax.tree.map(lambda b: 0 if b else None, (state_batched, consts_batched))
         run = jnp.any(pred) if pred_batched else pred
-        out = jax.lax.cond(run, jax.vmap(true_fn), jax.vmap(false_fn), state, consts)
+        branches = [jax.vmap(fn, in_axes=axes, axis_size=axis_size) for fn in (true_fn, false_fn)]
+        out = jax.lax.cond(run, *branches, state, consts)
         return out, jax.tree.map(lambda _: True, out)
 
     return gated(pred, state, consts)

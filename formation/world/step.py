@@ -36,6 +36,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import PRNGKeyArray
 
 from formation import pwm
@@ -45,7 +46,15 @@ from formation.pytree import pytree_dataclass
 from formation.shapes import AgentInts, Magnitudes, Wrench
 from formation.thrusters import directed_motion_command
 from formation.world import broadphase, latch
-from formation.world.contact import bumper_edges_xy, drop_edges_xy, edge_touches, separation_m, touches
+from formation.world.contact import (
+    REACH_MARGIN,
+    bumper_edges_xy,
+    drop_edges_xy,
+    edge_touches,
+    pair_dist2,
+    separation_m,
+    touches,
+)
 from formation.world.params import WorldParams, check_agent_axis, tilt_accel_m_s2
 from formation.world.state import StepEvents, SubstepTrace, WorldState
 
@@ -170,6 +179,120 @@ def _interactions(params: WorldParams, kin, grounded, carry: WorldCarry, group):
     return kin, lost_after, carry
 
 
+#: Slack of :func:`free_flight`'s displacement bound: relative, and absolute
+#: in m. DESIGN: far above float32's rounding of the bound and of a carried
+#: coordinate (1.2e-7 relative; 4e-6 m at 32 m), far below any gap it guards.
+FREE_FLIGHT_SLACK = 1e-3
+FREE_FLIGHT_SLACK_M = 1e-4
+
+
+def reach_bound_m(params: WorldParams, state: WorldState, drive, body) -> jnp.ndarray:
+    """``(A,)`` bound on how far each slider's centre moves in one control step, m.
+
+    RK4 changes a velocity by ``dt`` times a weighted mean of its four stage
+    accelerations, each at most ``a_max = max_s |F_s| / m + |g|`` (the
+    step's largest full-supply body force, ``supply <= 1``, and the tilt),
+    and moves the centre by ``dt`` times a weighted mean of stage velocities;
+    summed over the ``S`` substeps of ``T = S dt`` the displacement is at
+    most ``|v0| T + a_max T^2 / 2``, which the contacts, edges and a grounded
+    slider's stop only ever reduce when they do not act. With
+    :data:`FREE_FLIGHT_SLACK` and :data:`FREE_FLIGHT_SLACK_M` on top.
+    """
+    timing = params.slider.timing
+    t = timing.substeps_per_control * timing.substep_dt_s
+    s6 = state.sliders.state
+    speed = jnp.sqrt(s6[:, 3] * s6[:, 3] + s6[:, 4] * s6[:, 4])  # body or inertial: one norm
+    force = jnp.max(jnp.sqrt(drive.fx * drive.fx + drive.fy * drive.fy), axis=0)
+    accel = force * body.inv_mass + jnp.sqrt(body.gx * body.gx + body.gy * body.gy)
+    return (speed * t + 0.5 * accel * (t * t)) * (1.0 + FREE_FLIGHT_SLACK) + FREE_FLIGHT_SLACK_M
+
+
+def free_flight(params: WorldParams, state: WorldState, drive, body) -> jnp.ndarray:
+    """Whether one control step from ``state`` certainly needs no contact,
+    edge or weld work (scalar bool, one environment).
+
+    True when no slider is latched, touching another or an edge, and, with
+    each slider's displacement bounded by :func:`reach_bound_m`, no active
+    pair can come within the contact gate's reach (the radii plus
+    ``REACH_MARGIN``) and no active slider's rim (bumper; centre for drop
+    edges) can reach an edge. Then every substep's contact gate is closed and
+    every edge clamp is the identity, so the substeps without them give the
+    same result bit for bit. A NaN anywhere gives False.
+    """
+    a = params.n_agents
+    radius = params.slider.platform.radius_m
+    active = ~state.lost
+    s6 = state.sliders.state
+    x, y = s6[:, 0], s6[:, 1]
+    d = reach_bound_m(params, state, drive, body)
+    size = params.table.size_m
+    rim = radius if params.edge_mode == "bumper" else jnp.zeros_like(radius)
+    room = jnp.minimum(jnp.minimum(x - rim, size[0] - rim - x), jnp.minimum(y - rim, size[1] - rim - y))
+    free = jnp.all((room > d) | ~active) & ~jnp.any(state.edge_touching)
+    if a > 1:
+        gap = jnp.sqrt(pair_dist2(x, y)) - (radius[:, None] + radius[None, :]) * (1.0 + REACH_MARGIN)
+        pair = active[:, None] & active[None, :] & ~np.eye(a, dtype=bool)
+        free = free & jnp.all((gap > d[:, None] + d[None, :]) | ~pair)
+        free = free & ~jnp.any(state.touching) & jnp.all(state.latch_root < 0)
+    return free
+
+
+def _full_substeps(operand, consts):
+    """The substep loop with contacts, edges and latches (``lax.scan``)."""
+    init, drive = operand
+    params, body, group, latch_root, latch_offset = consts
+    sp = params.slider
+    a = params.n_agents
+
+    def one(carry: WorldCarry, xs):
+        alive = ~carry.lost  # at the substep's start
+        flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=~carry.lost)
+        if a > 1:
+            # The weld (docking latches), right after the flight substep; only
+            # when some slider is latched (under vmap: some environment's).
+            weld_consts = (
+                latch_root, latch_offset, sp.platform.mass_kg, sp.platform.inertia_kg_m2,
+                flight.grounded, ~carry.lost,
+            )  # fmt: skip
+            kin, _ = broadphase.when_any(jnp.any(latch_root >= 0), _weld_branch, flight.kin, weld_consts)
+            flight = flight.replace(kin=kin)
+        kin, lost, carry = _interactions(params, flight.kin, flight.grounded, carry, group)
+        carry = carry.replace(flight=flight.replace(kin=kin), lost=lost, used_kg=carry.used_kg + used)
+        ys = {"supply": supply, "alive": alive}
+        if params.trace_substeps:
+            ys["state"] = slider_model.state_of(kin)[0]
+        return carry, ys
+
+    return jax.lax.scan(one, init, drive)
+
+
+def _free_substeps(operand, consts):
+    """The substep loop of a control step that :func:`free_flight` clears:
+    the sliders' own physics, and (below ``SWEEP_MIN_AGENTS``) each pair's
+    closest approach as the full loop's contact gate records it."""
+    init, drive = operand
+    params, body, group, _, _ = consts
+    sp = params.slider
+    a = params.n_agents
+    track = 1 < a < broadphase.SWEEP_MIN_AGENTS
+    active = ~init.lost  # no slider is lost in a free step
+    both = active[:, None] & active[None, :] & (group[:, None] != group[None, :])
+
+    def one(carry: WorldCarry, xs):
+        flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=active)
+        carry = carry.replace(flight=flight, used_kg=carry.used_kg + used)
+        if track:
+            # As the full loop's contact gate records it (the same expression).
+            dist2 = pair_dist2(flight.kin.x, flight.kin.y)
+            carry = carry.replace(min_dist2=jnp.where(both, jnp.minimum(carry.min_dist2, dist2), carry.min_dist2))
+        ys = {"supply": supply, "alive": active}
+        if params.trace_substeps:
+            ys["state"] = slider_model.state_of(flight.kin)[0]
+        return carry, ys
+
+    return jax.lax.scan(one, init, drive)
+
+
 def step(
     params: WorldParams, state: WorldState, magnitude_n: Magnitudes, *, key: PRNGKeyArray
 ) -> tuple[WorldState, StepEvents]:
@@ -224,25 +347,6 @@ def step(
     accel = tilt_accel_m_s2(params.table)
     body = slider_model.body_of(sp, jnp.broadcast_to(accel, (a, 2)))
 
-    def one(carry: WorldCarry, xs):
-        alive = ~carry.lost  # at the substep's start
-        flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=~carry.lost)
-        if a > 1:
-            # The weld (docking latches), right after the flight substep; only
-            # when some slider is latched (under vmap: some environment's).
-            weld_consts = (
-                state.latch_root, state.latch_offset, sp.platform.mass_kg, sp.platform.inertia_kg_m2,
-                flight.grounded, ~carry.lost,
-            )  # fmt: skip
-            kin, _ = broadphase.when_any(jnp.any(state.latch_root >= 0), _weld_branch, flight.kin, weld_consts)
-            flight = flight.replace(kin=kin)
-        kin, lost, carry = _interactions(params, flight.kin, flight.grounded, carry, group)
-        carry = carry.replace(flight=flight.replace(kin=kin), lost=lost, used_kg=carry.used_kg + used)
-        ys = {"supply": supply, "alive": alive}
-        if params.trace_substeps:
-            ys["state"] = slider_model.state_of(kin)[0]
-        return carry, ys
-
     group = latch.group_of(state.latch_root)
     sliders = state.sliders
     init = WorldCarry(
@@ -262,7 +366,14 @@ def step(
         n_edge_events=jnp.zeros((a,), jnp.int32),
         used_kg=jnp.zeros((a,), dtype),
     )
-    carry, ys = jax.lax.scan(one, init, drive)
+    # One conservative test per control step (:func:`free_flight`): when no
+    # slider can reach another, an edge or a latch within the step, the
+    # substeps run without the contact, edge and weld work, which would all
+    # be exact no-ops (one branch per batch under vmap: the full loop runs if
+    # any environment needs it).
+    consts = (params, body, group, state.latch_root, state.latch_offset)
+    needs = ~free_flight(params, state, drive, body)
+    carry, ys = broadphase.batch_cond(needs, _full_substeps, _free_substeps, (init, drive), consts)
     new6, residual = slider_model.state_of(carry.flight.kin)
     # Sliders lost before this step keep their state bit for bit.
     was_lost = state.lost[:, None]
