@@ -188,33 +188,35 @@ def rk4_inertial(c, s, vx, vy, r, fx, fy, tau, inv_mass, inv_inertia, gx, gy, dt
     alpha = tau * inv_inertia
     r2 = r + half * alpha  # yaw rate at stages 2 and 3
     r4 = r + dt_s * alpha
-
-    def accel(ck, sk):
-        return (ck * fx - sk * fy) * inv_mass + gx, (sk * fx + ck * fy) * inv_mass + gy
-
-    # Stage headings: theta, theta + r dt/2, theta + r2 dt/2, theta + r2 dt.
-    a1x, a1y = accel(c, s)
-    c2, s2 = rotate(c, s, *small_rotation(half * r))
-    c3, s3 = rotate(c, s, *small_rotation(half * r2))
-    c4, s4 = rotate(c, s, *small_rotation(dt_s * r2))
-    v2x, v2y = vx + half * a1x, vy + half * a1y
-    a2x, a2y = accel(c2, s2)
-    v3x, v3y = vx + half * a2x, vy + half * a2y
-    a3x, a3y = accel(c3, s3)
-    v4x, v4y = vx + dt_s * a3x, vy + dt_s * a3y
-    a4x, a4y = accel(c4, s4)
-    dx = sixth * (vx + 2.0 * v2x + 2.0 * v3x + v4x)
-    dy = sixth * (vy + 2.0 * v2y + 2.0 * v3y + v4y)
-    dtheta = sixth * (r + 2.0 * r2 + 2.0 * r2 + r4)
-    nvx = vx + sixth * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
-    nvy = vy + sixth * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
+    # Stage k's inertial acceleration is R(theta) R(phi_k) F / m + g, with the
+    # stage headings theta + phi_k, phi = 0, r dt/2, r2 dt/2, r2 dt. RK4's
+    # weighted sums of the four therefore rotate the body force once, by
+    # R(theta) times the same weights' sum of R(phi_k): for the new velocity
+    # weights (1, 2, 2, 1)/6 of a_1..a_4, for the displacement
+    # dt^2/6 (a_1 + a_2 + a_3) (the stage velocities v + dt/2 a_1, v + dt/2
+    # a_2, v + dt a_3 in (v + 2 v_2 + 2 v_3 + v_4)/6). The same step as the
+    # stage-by-stage form, reassociated (to rounding), and each output's
+    # expression far shorter.
+    c2, s2 = small_rotation(half * r)
+    c3, s3 = small_rotation(half * r2)
+    c4, s4 = small_rotation(dt_s * r2)
+    cv, sv = (1.0 + 2.0 * (c2 + c3) + c4) * (1.0 / 6.0), (2.0 * (s2 + s3) + s4) * (1.0 / 6.0)
+    cd, sd = 1.0 + c2 + c3, s2 + s3
+    bvx, bvy = (cv * fx - sv * fy) * inv_mass, (sv * fx + cv * fy) * inv_mass
+    bdx, bdy = (cd * fx - sd * fy) * inv_mass, (sd * fx + cd * fy) * inv_mass
+    nvx = vx + dt_s * ((c * bvx - s * bvy) + gx)
+    nvy = vy + dt_s * ((s * bvx + c * bvy) + gy)
+    dd = dt_s * sixth
+    dx = dt_s * vx + dd * ((c * bdx - s * bdy) + 3.0 * gx)
+    dy = dt_s * vy + dd * ((s * bdx + c * bdy) + 3.0 * gy)
+    dtheta = sixth * (r + 4.0 * r2 + r4)
     nc, ns = rotate(c, s, *small_rotation(dtheta))
     # Hold |(cos, sin)| at 1: the rounding of a constant rotation is the same
     # every substep, so its norm error would grow linearly (one Newton step of
     # 1/sqrt on a value within ulps of 1).
     norm = 1.5 - 0.5 * (nc * nc + ns * ns)
     nc, ns = nc * norm, ns * norm
-    return dx, dy, dtheta, nvx, nvy, r + sixth * (alpha + 2.0 * alpha + 2.0 * alpha + alpha), nc, ns
+    return dx, dy, dtheta, nvx, nvy, r4, nc, ns
 
 
 def compensated_add(hi, lo, increment):

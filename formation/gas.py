@@ -123,7 +123,9 @@ def nozzle(p0_bar, pa_bar, gamma):
     crit = base * w
     choked = p0 * crit >= pa_bar
     pr = pa_bar / p0
-    s = pr ** ((gamma - 1.0) / gamma)
+    # exp(k log pr), not pr ** k: XLA's CPU power handles every sign and
+    # special case and cost the world's substep 12 % more (docs/performance.md).
+    s = jnp.exp(((gamma - 1.0) / gamma) * jnp.log(pr))
     mach2 = 2.0 / (gamma - 1.0) * (1.0 / s - 1.0)
     thrust = jnp.where(choked, p0 * (1.0 + gamma) * crit - pa_bar, gamma * pa_bar * jnp.maximum(mach2, 0.0))
     unchoked_flux = p0 * (pr / s) * _safe_sqrt(2.0 * gamma / (gamma - 1.0) * (1.0 - s))
