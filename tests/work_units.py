@@ -26,7 +26,11 @@ it ran in before (the isolated tiers and the float32 tier keep their children).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from xdist.scheduler import LoadFileScheduling
+
+TESTS = Path(__file__).resolve().parent
 
 #: Families of test files (paths under ``tests/``) that compile the same programs.
 SHARED_PROGRAMS = {
@@ -50,6 +54,12 @@ SHARED_PROGRAMS = {
 
 #: Units started before the others, in this order: a unit is a family name or a file.
 LONG_FIRST = ("env-kernels", "test_float32_tier.py", "test_isolated_tiers.py", "allocation")
+
+# A renamed or removed file would silently leave its family: say so instead.
+_missing = [p for paths in SHARED_PROGRAMS.values() for p in paths] + [u for u in LONG_FIRST if u not in SHARED_PROGRAMS]
+_missing = [p for p in _missing if not (TESTS / p).is_file()]
+if _missing:
+    raise FileNotFoundError(f"tests/work_units.py names test files that do not exist: {_missing}")
 
 _FAMILY_OF = {f"tests/{path}": name for name, paths in SHARED_PROGRAMS.items() for path in paths}
 _RANK = {name if name in SHARED_PROGRAMS else f"tests/{name}": i for i, name in enumerate(LONG_FIRST)}
