@@ -117,12 +117,18 @@ def _ray(z, q, qh, lo, hi):
     leave_k)``: thruster ``k`` is inside its bounds for ``alpha`` in ``[enter_k,
     leave_k]``. Returns ``(enter, leave, s)`` with ``s_k = qh_k^2`` (``qh = q / |d|``).
     """
+    # Kinks are kept finite: a thruster far outside its bounds on a ray that hardly
+    # moves it (|q| ~ 1e-36 in float32) has (lo - z) / q beyond the largest float,
+    # and an infinite kink made psi = inf - inf (NaN thrust: 1 of 131,072 random
+    # out-of-reach float32 demands, a layout read from float64 with 1e-16 entries).
+    # Kinks beyond 1 / sqrt(tiny) steps (9e18 in float32) are never reached.
+    big = 1 / jnp.sqrt(jnp.finfo(jnp.result_type(q[0])).tiny)
     enter, leave, s = [], [], []
     for k in range(len(z)):
-        nz = q[k] != 0
+        nz = jnp.abs(q[k]) >= jnp.finfo(jnp.result_type(q[k])).tiny  # 1 / q finite
         rq = jnp.where(nz, 1 / jnp.where(nz, q[k], 1), 0)
-        t_lo = (lo[k] - z[k]) * rq
-        t_hi = (hi[k] - z[k]) * rq
+        t_lo = jnp.clip((lo[k] - z[k]) * rq, -big, big)
+        t_hi = jnp.clip((hi[k] - z[k]) * rq, -big, big)
         enter.append(jnp.where(nz, jnp.minimum(t_lo, t_hi), 0))
         leave.append(jnp.where(nz, jnp.maximum(t_lo, t_hi), 0))
         s.append(qh[k] * qh[k])
@@ -306,7 +312,10 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
         d = cholesky_solve3(tuple(h), tuple(gp))
         # Line search in units of |d|: |d|^2 underflows float32 for tiny demands.
         size = safe_norm3(d)
-        moving = size > 0
+        # A step below the dtype's smallest normal number counts as none: 1 / size
+        # overflowed to inf for a subnormal |d| and the search returned NaN (float32,
+        # an out-of-reach demand at its elastic optimum, 1 of 131,072 random ones)
+        moving = size >= jnp.finfo(dtype).tiny
         inv_size = jnp.where(moving, 1 / jnp.where(moving, size, 1), 0)
         dh = [dj * inv_size for dj in d]
         q = [_dot3(c, d) for c in cols]

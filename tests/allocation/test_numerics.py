@@ -40,6 +40,9 @@ F32_HARD_THRUST_ATOL = 1e-3
 F32_HARD_CONVERGED_SHARE = 0.9
 #: warm start against cold, float32, default budget (N).
 WARM_ATOL = 1e-4
+#: float32 against float64 out of reach (N): the float32 rounding of the dual,
+#: ``eps * rho * distance`` (docs/allocation.md, 2.5e-4 N worst on 10,000 demands).
+F32_UNREACHABLE_THRUST_ATOL = 1e-3
 
 SETTINGS = settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -125,6 +128,20 @@ def test_jacobian_at_zero_demand_is_finite_and_wrench_follows(paper_a, dtype):
     jac, _ = value_and_jacobian(a, jnp.zeros(3, dtype), bound, bound + TMAX_N)
     assert np.all(np.isfinite(jac))
     assert np.max(np.abs(np.asarray(a @ jac) - np.eye(3))) < ZERO_JACOBIAN_ATOL[dtype]
+
+
+def test_far_out_of_reach_on_three_thrusters_is_finite_in_float32(paper_a):
+    """Regression: with only thrusters 1, 3 and 5 working, a pure f_y of 3.46 N
+    (2.5 times their reach) gave NaN thrust in float32: on a ray that hardly moved
+    two thrusters far outside their bounds (|q| ~ 1e-36) the kink (lo - z) / q
+    overflowed to inf and the line search computed inf - inf."""
+    b = np.array([5.09419496e-16, 3.45972586, 3.39728246e-17])
+    ub = np.array([0, TMAX_N, 0, TMAX_N, 0, TMAX_N, 0, 0])
+    f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+    _, r32 = value_and_jacobian(f32(paper_a), f32(b), f32(np.zeros(8)), f32(ub))
+    _, r64 = value_and_jacobian(paper_a, b, np.zeros(8), ub)
+    assert np.all(np.isfinite(np.asarray(r32.thrust_n))) and np.all(np.isfinite(np.asarray(r32.dual)))
+    assert np.max(np.abs(np.asarray(r32.thrust_n, np.float64) - np.asarray(r64.thrust_n))) < F32_UNREACHABLE_THRUST_ATOL
 
 
 @SETTINGS
