@@ -1,6 +1,6 @@
 """Figures of docs/visualization.md, made from a real recording.
 
-    /work/venv/bin/python docs/scripts/viz_figure.py [--out-dir docs/figures] [--rrd /tmp/viz_hexagon.rrd]
+    python docs/scripts/viz_figure.py [--out-dir docs/figures] [--rrd /tmp/viz_hexagon.rrd]
 
 1. Flies run 0 (seed 0) of the six-slider hexagon scenario (``viz_scenario.py``)
    with ``formation.rollout.run_batch(..., record=True)`` and records it with
