@@ -97,7 +97,19 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="output .npz (default policies/trained/<scenario>_<mode>_sb3.npz)")
     p.add_argument("--save-zip", action="store_true", help="also save SB3's own model .zip beside the .npz")
+    p.add_argument(
+        "--torch-threads", type=int, default=1, help="torch.set_num_threads (0: torch's default); 1 by default, docs/env.md 'SB3 benchmark'"
+    )
     args = p.parse_args(argv)
+    if args.torch_threads < 0:
+        p.error(f"--torch-threads must be >= 0, got {args.torch_threads}")
+    if args.torch_threads:
+        import torch
+
+        # torch's default intra-op threads wait on each other at every small op of
+        # a 64-64 MLP on a small or loaded CPU: one thread ran SB3 PPO 12x faster
+        # on the 2-core machine (docs/env.md, "SB3 benchmark").
+        torch.set_num_threads(args.torch_threads)
 
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecMonitor
