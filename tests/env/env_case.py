@@ -9,11 +9,10 @@ from __future__ import annotations
 import functools
 
 import jax
-import jax.numpy as jnp
+from step_events import quiet
 
 from formation.env import FormationEnv, make_config, parallel_env
 from formation.scenario import loads
-from formation.world import StepEvents
 
 SMALL = "goto_v1"
 MULTI = "rendezvous_v1"
@@ -65,25 +64,6 @@ def quiet_events(world_state, **changes):
     happened (no contact, no edge, no air drawn), the world's own grounded and
     lost flags as this step's, with ``changes``."""
     a = world_state.sliders.state.shape[0]
-    z, zi, pair = jnp.zeros((a,), bool), jnp.zeros((a,), jnp.int32), jnp.zeros((a, a), bool)
     grounded, lost = world_state.sliders.grounded, world_state.lost
-    events = StepEvents(
-        collided_with=pair,
-        collision_count=zi,
-        touching=pair,
-        pair_contact_events=jnp.zeros((a, a), jnp.int32),
-        contact_event_count=zi,
-        impact_speed_m_s=jnp.zeros((a, a)),
-        min_separation_m=jnp.full((a, a), jnp.inf),
-        edge_hit=z,
-        edge_event_count=zi,
-        grounded=grounded,
-        newly_grounded=grounded,
-        lost=lost,
-        newly_lost=lost,
-        saturated=z,
-        air_used_kg=jnp.zeros((a,)),
-        valve_open_fraction=jnp.zeros((a, 8)),
-        thrust_mean_n=jnp.zeros((a, 8)),
-    )
-    return events.replace(**changes)
+    flags = {"grounded": grounded, "newly_grounded": grounded, "lost": lost, "newly_lost": lost}
+    return quiet(a, **{**flags, **changes})

@@ -13,32 +13,14 @@ import pytest
 from formation.scenario import loads
 from formation.errors import ScenarioError
 from formation.tasks import TASKS, Failure, apply_captures
-from formation.world import StepEvents, default_world_params, initial_world_state
+from formation.world import default_world_params, initial_world_state
+from step_events import quiet
 
 R = 0.175
 
 
 def _events(a, collided=None):
-    z = jnp.zeros((a,), bool)
-    return StepEvents(
-        collided_with=jnp.zeros((a, a), bool) if collided is None else jnp.asarray(collided),
-        collision_count=jnp.zeros((a,), jnp.int32),
-        touching=jnp.zeros((a, a), bool),
-        pair_contact_events=jnp.zeros((a, a), jnp.int32),
-        contact_event_count=jnp.zeros((a,), jnp.int32),
-        impact_speed_m_s=jnp.zeros((a, a)),
-        min_separation_m=jnp.full((a, a), jnp.inf),
-        edge_hit=z,
-        edge_event_count=jnp.zeros((a,), jnp.int32),
-        grounded=z,
-        newly_grounded=z,
-        lost=z,
-        newly_lost=z,
-        saturated=z,
-        air_used_kg=jnp.zeros((a,)),
-        valve_open_fraction=jnp.zeros((a, 8)),
-        thrust_mean_n=jnp.zeros((a, 8)),
-    )
+    return quiet(a) if collided is None else quiet(a, collided_with=jnp.asarray(collided))
 
 
 def _world(states, pressure=200.0):
