@@ -9,6 +9,9 @@ Promises:
   once for every value, and ``jax.vmap`` maps over a batch of them.
 * :func:`default_params` of an env is its static :class:`~formation.env.EnvConfig`
   and scenario as arrays: passing it (or ``None``) flies exactly as before.
+* :func:`as_params` turns ``None``, a dict of changes or an ``EnvParams``
+  into the kernels' ``EnvParams`` (the env's dtype; scalar leaves, or one per
+  environment for a batched kernel), with a ``ValueError`` naming a bad leaf.
 * :func:`sample_run` is :func:`formation.scenario.sample` with the dispersion
   and noise scales applied: at scale 1 every draw is bit-identical to
   ``sample``'s (the scale enters as ``v + (s - 1) (v - nominal)``); a scaled
@@ -21,7 +24,9 @@ from __future__ import annotations
 import dataclasses
 import re
 
+import jax
 import jax.numpy as jnp
+from jax.tree_util import keystr, tree_leaves_with_path
 
 from formation.env.config import EnvConfig, RewardConfig
 from formation.pytree import pytree_dataclass
@@ -133,3 +138,27 @@ def sample_run(scenario: Scenario, key, params: EnvParams, *, dtype=jnp.float32)
     wp = wp.replace(sensing=sensing, disturbance=disturbance)
     states, pressures = initial_states(scenario, values, dtype)
     return wp, initial_world_state(wp, states, pressures)
+
+
+def as_params(config: EnvConfig, params, n_envs: int | None = None) -> EnvParams:
+    """``params`` as the :class:`EnvParams` a compiled kernel takes: ``None``
+    (the defaults of ``config``), a dict of changes to the defaults (field
+    names, reward weights by name too) or an ``EnvParams``; cast to the env's
+    dtype. With ``n_envs`` every leaf comes back with a leading axis of
+    ``n_envs`` (a scalar leaf is shared by every environment, an ``(n_envs,)``
+    one is per environment), so the kernel's traced signature never changes;
+    without it every leaf must be a scalar."""
+    if params is None:
+        params = default_params(config)
+    elif isinstance(params, dict):
+        params = default_params(config, **params)
+    elif not isinstance(params, EnvParams):
+        raise TypeError(f"params must be None, a dict of changes or an EnvParams, got {type(params).__name__}")
+    dtype = jnp.dtype(config.dtype)
+    allowed = [()] if n_envs is None else [(), (n_envs,)]
+    for path, leaf in tree_leaves_with_path(params):
+        if jnp.shape(leaf) not in allowed:
+            want = "a scalar" if n_envs is None else f"a scalar or of shape ({n_envs},) (one per environment)"
+            raise ValueError(f"params{keystr(path)} must be {want}, got shape {jnp.shape(leaf)}")
+    shape = () if n_envs is None else (n_envs,)
+    return jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x, dtype), shape), params)

@@ -24,6 +24,10 @@ Promises:
   ``terminal_observation`` and ``TimeLimit.truncated`` (the agent was
   truncated, not terminated), and the observation returned is the new
   episode's first.
+* Gymnax-style :class:`~formation.env.params.EnvParams` (reward weights,
+  dispersion and noise scales) are traced arguments of every kernel, shared by
+  the environments or one value per environment (:meth:`FormationVecEnv.set_params`,
+  or ``params=``): a new value never recompiles.
 * ``seed(s)`` then ``reset()`` restarts the key stream from ``s``: the same
   seed and actions give the same trajectory.
 * Actions are taken as the functional env takes them (``docs/env.md``,
@@ -45,6 +49,7 @@ from formation.env.actions import N_MOTIONS
 from formation.env.config import make_config
 from formation.env.functional import AutoReset, FormationEnv
 from formation.env.packing import Packer
+from formation.env.params import as_params
 
 #: Steps between redraws of the next episodes' starts (one extra jitted call each).
 RESAMPLE_EVERY = 64
@@ -52,21 +57,23 @@ RESAMPLE_EVERY = 64
 
 @functools.lru_cache(maxsize=16)
 def vec_kernels(env: AutoReset, n_envs: int):
-    """Jitted ``reset(key) -> (key, buffers, obs)``, ``step(key, buffers,
-    actions) -> (key, buffers, outputs)`` and ``resample(key, buffers) -> (key,
-    buffers)`` over ``n_envs`` environments (compiled once per env and size)."""
+    """Jitted ``reset(key, params) -> (key, buffers, obs)``, ``step(key, buffers,
+    actions, params) -> (key, buffers, outputs)`` and ``resample(key, buffers,
+    params) -> (key, buffers)`` over ``n_envs`` environments (compiled once per
+    env and size; ``params`` is an :class:`~formation.env.params.EnvParams`
+    with a leading axis of ``n_envs``, traced: new values never recompile)."""
     _, example = jax.eval_shape(jax.vmap(env.reset), jax.random.split(jax.random.PRNGKey(0), n_envs))
     packer = Packer(example)
 
-    def reset(key):
+    def reset(key, params):
         key, use = jax.random.split(key)
-        obs, state = jax.vmap(env.reset)(jax.random.split(use, n_envs))
+        obs, state = jax.vmap(env.reset)(jax.random.split(use, n_envs), params)
         return key, packer.pack(state), obs
 
-    def step(key, buffers, actions):
+    def step(key, buffers, actions, params):
         key, use = jax.random.split(key)
         state = packer.unpack(buffers)
-        obs, state, rew, term, trunc, info = jax.vmap(env.step)(jax.random.split(use, n_envs), state, actions)
+        obs, state, rew, term, trunc, info = jax.vmap(env.step)(jax.random.split(use, n_envs), state, actions, params)
         outputs = {
             "obs": obs,
             "reward": rew,
@@ -81,10 +88,10 @@ def vec_kernels(env: AutoReset, n_envs: int):
         }
         return key, packer.pack(state), outputs
 
-    def resample(key, buffers):
+    def resample(key, buffers, params):
         key, use = jax.random.split(key)
         state = packer.unpack(buffers)
-        starts = jax.vmap(env.env.reset)(jax.random.split(use, n_envs))
+        starts = jax.vmap(env.env.reset)(jax.random.split(use, n_envs), params)
         return key, packer.pack(state.replace(next_start=starts))
 
     return jax.jit(reset), jax.jit(step), jax.jit(resample)
@@ -98,13 +105,17 @@ class FormationVecEnv(VecEnv):
         n_envs: environments stepped together (``num_envs = n_envs * A``).
         seed: the first key's seed (``seed()`` changes it for the next reset).
         resample_every: steps between redraws of the next starts.
+        params: traced env parameters (:meth:`set_params`): ``None``, a dict
+            of changes to the defaults or an ``EnvParams``.
         **options: :func:`formation.env.make_config` options (``action_mode``,
             ``max_steps``, reward weights, ``dtype``).
     """
 
     render_mode = None
 
-    def __init__(self, scenario="goto_v1", n_envs: int = 16, *, seed: int = 0, resample_every: int = RESAMPLE_EVERY, **options) -> None:
+    def __init__(
+        self, scenario="goto_v1", n_envs: int = 16, *, seed: int = 0, resample_every: int = RESAMPLE_EVERY, params=None, **options
+    ) -> None:
         self.env = AutoReset(FormationEnv(scenario, make_config(**options)))
         self.n_envs, self.n_agents = int(n_envs), self.env.n_agents
         self.resample_every = int(resample_every)
@@ -121,6 +132,19 @@ class FormationVecEnv(VecEnv):
         self._buffers = None
         self._actions = None
         self._steps = 0
+        self.set_params(params)
+
+    # --- traced parameters -------------------------------------------------------
+    def set_params(self, params=None) -> None:
+        """Set the env parameters (gymnax-style, ``docs/env.md``, "Env
+        parameters"): ``None`` (the defaults), a dict of changes to the
+        defaults (``{"air_cost_per_g": 1.0}``) or an ``EnvParams`` whose
+        leaves are scalars (every environment) or ``(n_envs,)`` arrays (one
+        value per environment). They are arguments of the compiled kernels, so
+        new values never recompile. The reward weights act from the next step;
+        the dispersion and noise scales from the next starts drawn (``reset``,
+        and every ``resample_every`` steps)."""
+        self.params = as_params(self.env.config, params, self.n_envs)
 
     # --- the VecEnv API ----------------------------------------------------------
     def seed(self, seed: int | None = None):
@@ -131,8 +155,8 @@ class FormationVecEnv(VecEnv):
         return seeds
 
     def reset(self) -> np.ndarray:
-        self._key, self._buffers, obs = self._reset_fn(jax.random.PRNGKey(self._seed))
-        self._key, self._buffers = self._resample_fn(self._key, self._buffers)
+        self._key, self._buffers, obs = self._reset_fn(jax.random.PRNGKey(self._seed), self.params)
+        self._key, self._buffers = self._resample_fn(self._key, self._buffers, self.params)
         self._steps = 0
         self._reset_seeds()
         self._reset_options()
@@ -150,10 +174,10 @@ class FormationVecEnv(VecEnv):
     def step_wait(self):
         if self._buffers is None:
             raise RuntimeError("call reset() before step()")
-        self._key, self._buffers, out = self._step_fn(self._key, self._buffers, self._actions)
+        self._key, self._buffers, out = self._step_fn(self._key, self._buffers, self._actions, self.params)
         self._steps += 1
         if self._steps % self.resample_every == 0:
-            self._key, self._buffers = self._resample_fn(self._key, self._buffers)
+            self._key, self._buffers = self._resample_fn(self._key, self._buffers, self.params)
         out = jax.device_get(out)
         n = self.num_envs
         obs = np.array(out["obs"]).reshape(n, -1)  # a writable copy (torch warns on read-only arrays)

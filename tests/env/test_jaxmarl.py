@@ -1,7 +1,12 @@
 """The JaxMARL wrapper against the real ``jaxmarl`` package: it is a
 ``MultiAgentEnv``, steps under ``jit`` and ``vmap`` with dict observations and
-``dones["__all__"]``, gives available actions in the discrete mode, and
-jaxmarl's own ``LogWrapper`` runs on it through an episode's end."""
+``dones["__all__"]``, gives available actions in the discrete mode, takes
+traced ``EnvParams`` (a new reward weight changes the rewards in the same
+trace, its auto-reset keeps them), and what the installed package ships to run
+envs with (``jaxmarl.wrappers.baselines``: ``LogWrapper``, and
+``CTRolloutManager``, the batched manager of its Q-learning baselines) runs
+on it under ``jit`` through an episode's end. The baselines' training scripts
+are not in the package (``docs/env.md``, "Wrappers")."""
 
 from __future__ import annotations
 
@@ -12,7 +17,7 @@ import pytest
 
 pytest.importorskip("jaxmarl", reason="needs jaxmarl (docs/env.md, Wrappers)")
 from jaxmarl.environments.multi_agent_env import MultiAgentEnv  # noqa: E402
-from jaxmarl.wrappers.baselines import LogWrapper  # noqa: E402
+from jaxmarl.wrappers.baselines import CTRolloutManager, LogWrapper  # noqa: E402
 
 from formation.env.jaxmarl_env import JaxMARLEnv  # noqa: E402
 
@@ -88,3 +93,66 @@ def test_jaxmarl_log_wrapper_runs_on_our_env(env):
     t = int(np.argmax(ended[:, 0]))
     assert ended[t, 0] and lengths[t, 0] == t + 1
     np.testing.assert_allclose(returns[t, 0], rew[: t + 1].sum(), rtol=1e-5)
+
+
+#: Rewards differ by at least this where air is dearer (every step draws air to float).
+PRICE_EFFECT = 1e-4
+
+
+def test_params_are_traced_and_kept_by_the_auto_reset(env):
+    """Two air prices through one traced episode under JaxMARL's ``LogWrapper``
+    (the price set with ``with_params`` in its state, as a user of the wrapper
+    would): one trace, dearer rewards at every step, the episode's end included
+    (the auto-reset draws the next episode under the state's params)."""
+    log, traces = LogWrapper(env), []
+
+    def episode(key, params):
+        traces.append(1)  # runs once per trace, not per call
+        _, state = log.reset(key)
+        state = state.replace(env_state=env.with_params(state.env_state, params))
+
+        def body(state, k):
+            _, state, rew, _, _ = log.step(k, state, {"s1": jnp.asarray(0)})  # forward: fires thrusters
+            return state, (rew["s1"], state.env_state.params.reward.air_cost_per_g)
+
+        return jax.lax.scan(body, state, jax.random.split(key, MAX_STEPS + 2))[1]
+
+    episode = jax.jit(episode)
+    key = jax.random.PRNGKey(4)
+    rew, price = jax.device_get(episode(key, env.core.default_params()))
+    rew_d, price_d = jax.device_get(episode(key, env.core.default_params(air_cost_per_g=5.0)))
+    assert len(traces) == 1, f"{len(traces)} traces for two parameter values"
+    assert np.all(rew_d < rew - PRICE_EFFECT)
+    assert np.all(price_d == 5.0) and np.all(price == env.core.default_params().reward.air_cost_per_g)
+    # reset(key, params) sets them too (here a dict of changes to the defaults).
+    _, state = env.reset(key, {"air_cost_per_g": 5.0})
+    assert float(state.params.reward.air_cost_per_g) == 5.0
+
+
+def test_jaxmarl_ct_rollout_manager_runs_on_our_env(env):
+    """``CTRolloutManager`` (what jaxmarl's IQL/VDN/QMIX baselines drive envs
+    with): batched reset, step and action sampling under ``jit``, the agent's
+    one-hot appended to its observation, the global state and reward under
+    ``"__all__"``, across the episode's end."""
+    manager = CTRolloutManager(env, batch_size=N_ENVS)
+    d, a = env.core.obs_size, env.num_agents
+
+    def rollout(key):
+        obs, state = manager.batch_reset(key)
+
+        def body(state, k):
+            k_act, k_step = jax.random.split(k)
+            actions = {agent: manager.batch_sample(k_act, agent) for agent in env.agents}
+            obs, state, rew, dones, _ = manager.batch_step(k_step, state, actions)
+            return state, (obs["s1"], obs["__all__"], rew["s1"], rew["__all__"], dones["__all__"])
+
+        return obs, jax.lax.scan(body, state, jax.random.split(key, MAX_STEPS + 1))[1]
+
+    obs0, (obs, glob, rew, rew_all, done) = jax.device_get(jax.jit(rollout)(jax.random.PRNGKey(5)))
+    assert obs0["s1"].shape == (N_ENVS, d + a) and obs.shape == (MAX_STEPS + 1, N_ENVS, d + a)
+    np.testing.assert_array_equal(obs0["s1"][:, d:], np.ones((N_ENVS, 1)))  # the agent's one-hot
+    assert glob.shape == (MAX_STEPS + 1, N_ENVS, a * d)
+    np.testing.assert_array_equal(rew_all, rew)  # one agent: the team reward is its reward
+    assert np.all(done.any(axis=0))  # every environment reached an episode's end
+    valid = manager.get_valid_actions(None)
+    assert valid["s1"].shape == (N_ENVS, 7) and bool(np.all(valid["s1"]))

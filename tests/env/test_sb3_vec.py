@@ -1,11 +1,16 @@
 """The batched SB3 vector env (``formation/env/sb3_vec.py``): SB3's vec-env
 contract (shapes, spaces, ``terminal_observation`` and ``TimeLimit.truncated``
 at an episode's end, the returned observation is the next episode's),
-seeding, SB3's own ``VecCheckNan`` and ``VecMonitor`` wrappers, and PPO
-learning through it for a few hundred steps."""
+seeding, SB3's own ``VecCheckNan`` and ``VecMonitor`` wrappers, PPO
+learning through it for a few hundred steps, and traced env parameters
+(shared or per environment) that change the rewards or the starts without a
+new trace of the step."""
 
 from __future__ import annotations
 
+import functools
+
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -14,6 +19,8 @@ from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.vec_env import VecCheckNan, VecEnv, VecMonitor  # noqa: E402
 
 from env_case import MULTI  # noqa: E402
+from formation.env import sb3_vec  # noqa: E402
+from formation.env.functional import FormationEnv  # noqa: E402
 from formation.env.sb3_vec import FormationVecEnv  # noqa: E402
 
 #: A short episode, so the tests cross episode ends.
@@ -74,3 +81,55 @@ def test_sb3_wrappers_and_ppo(vec):
     eps = list(model.ep_info_buffer)
     assert len(eps) >= vec.num_envs  # VecMonitor logged every sub-environment's episodes
     assert all(e["l"] == MAX_STEPS and np.isfinite(e["r"]) for e in eps)
+
+
+def _rewards(vec, seed, steps=3):
+    """The first observation and ``steps`` rewards under fixed actions (every agent forward)."""
+    vec.seed(seed)
+    obs0 = vec.reset()
+    rewards = [vec.step(np.zeros(vec.num_envs, np.int64))[1] for _ in range(steps)]
+    return obs0, np.asarray(rewards)
+
+
+def test_params_act_without_a_new_trace(monkeypatch):
+    """A dearer gram of air (for every environment, then for one) lowers the
+    rewards and changes nothing else; no dispersion changes the start; the
+    step's Python body is traced once for all of them (counted in it)."""
+    traces = []
+    step_command = FormationEnv.step_command
+
+    def counted(self, *args, **kwargs):
+        traces.append(1)  # runs at trace time only (inside jax.jit)
+        return step_command(self, *args, **kwargs)
+
+    monkeypatch.setattr(FormationEnv, "step_command", counted)
+    # Fresh kernels for this test (the module's cached ones were traced before the patch).
+    monkeypatch.setattr(sb3_vec, "vec_kernels", functools.lru_cache()(sb3_vec.vec_kernels.__wrapped__))
+    vec = FormationVecEnv(MULTI, N_ENVS, action_mode="motion", max_steps=MAX_STEPS, resample_every=3)
+    obs0, rew = _rewards(vec, 3)
+    vec.set_params({"air_cost_per_g": 5.0})
+    obs0_d, rew_d = _rewards(vec, 3)
+    np.testing.assert_array_equal(obs0_d, obs0)
+    assert np.all(rew_d < rew)  # every agent fires: every reward is dearer
+    # One value per environment: environment 0 at the default price, environment 1 dearer.
+    default = vec.env.default_params()
+    per_env = default.replace(reward=default.reward.replace(air_cost_per_g=jnp.asarray([default.reward.air_cost_per_g, 5.0])))
+    vec.set_params(per_env)
+    _, rew_e = _rewards(vec, 3)
+    a = vec.n_agents
+    np.testing.assert_allclose(rew_e[:, :a], rew[:, :a], rtol=1e-6)
+    np.testing.assert_allclose(rew_e[:, a:], rew_d[:, a:], rtol=1e-6)
+    vec.set_params({"initial_dispersion": 0.0})
+    obs0_n, _ = _rewards(vec, 3)
+    assert not np.array_equal(obs0_n, obs0)  # the dispersion scale acts on the start
+    assert len(traces) == 1, f"{len(traces)} traces of the vector env's step"
+
+
+def test_bad_params_are_rejected(vec):
+    with pytest.raises(ValueError, match="unknown env parameters.*air_cost_per_g"):
+        vec.set_params({"air_cost": 1.0})
+    batch = vec.env.default_params(air_cost_per_g=jnp.zeros(N_ENVS + 1))
+    with pytest.raises(ValueError, match=rf"air_cost_per_g.*shape \({N_ENVS},\)"):
+        vec.set_params(batch)
+    with pytest.raises(TypeError, match="params must be"):
+        vec.set_params(1.0)

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from formation.env import RewardConfig, ippo, mappo
+from formation.env import FormationEnv, RewardConfig, imitate, ippo, make_config, mappo
 from formation.env.costs import COST_KEYS
 from formation.env.ppo_nets import CountedJit
 
@@ -30,6 +30,13 @@ MARGIN = 200.0
 #: goto_v1, x64, seed 0; the loss alternates with the halves of the 60-step
 #: episodes, which the 32-step rollouts see in turn, hence four iterations).
 VALUE_LOSS_DROP = 0.8
+#: Behaviour cloning of the teacher's actions: the actor's mean squared error
+#: after ``BC_STEPS`` Adam steps is below this fraction of its first steps'
+#: (slow tier; the cloned actor starts near 0 against actions of up to 1).
+BC_LOSS_DROP = 0.5
+BC_STEPS = 300
+#: Teacher episodes (environments) in the slow tier's check.
+TEACHER_ENVS = 8
 SMOKE = ippo.PPOConfig(iterations=10, n_envs=32, n_steps=32, seed=0)
 LONG = ippo.PPOConfig(iterations=60, n_envs=32, n_steps=32, seed=0)  # the smoke's shapes: its compiled functions
 
@@ -159,3 +166,32 @@ def test_rewards_docs_give_the_reward_config_defaults():
         assert line is not None, f.name
         shown = float(re.search(r"\[([0-9.]+)", line).group(1))
         assert shown == f.default, (f.name, shown, f.default)
+
+
+def test_teacher_needs_the_wrench_mode():
+    with pytest.raises(ValueError, match="wrench action mode"):
+        imitate.make_teacher(FormationEnv("goto_v1", make_config(action_mode="motion")), 2, 0.99, 0.1, "local")
+
+
+@pytest.mark.slow
+def test_teacher_flies_the_classical_controllers_and_clone_fits_them(small_env):
+    """``imitate.make_teacher`` flies goto_v1's own controller (``pose_pd``)
+    in the env: every episode succeeds, every live action is in the wrench
+    box, the local critic's input is the observation, air is drawn and
+    recorded; ``imitate.clone`` then fits the actor's mean to those actions."""
+    teacher = imitate.make_teacher(small_env, TEACHER_ENVS, SMOKE.gamma, SMOKE.reward_scale, "local")
+    data, record = jax.device_get(teacher(jax.random.PRNGKey(0)))
+    n = TEACHER_ENVS * small_env.max_steps * small_env.n_agents
+    assert data["obs"].shape == data["cin"].shape == (n, small_env.obs_size)
+    assert data["act"].shape == (n, 3) and data["valid"].shape == data["ret"].shape == (n,)
+    valid = data["valid"]
+    assert valid.any() and np.all(np.abs(data["act"][valid]) <= 1.0) and np.all(np.isfinite(data["ret"][valid]))
+    assert np.abs(data["act"][valid]).max() > 0.0  # the controller commands something
+    np.testing.assert_array_equal(data["cin"], data["obs"])
+    assert record["success"].shape == (TEACHER_ENVS,)
+    assert np.all(record["success"] == 1.0), record["success"]  # the classical controller reaches the goal
+    assert np.all(record["air_used_g"] > 0.0)
+    params = ippo.init_runner(small_env, SMOKE)["params"]
+    params, losses = imitate.clone(params, data, steps=BC_STEPS, batch=256, lr=1e-3, key=jax.random.PRNGKey(1))
+    bc = np.asarray(losses)[:, 0]
+    assert np.all(np.isfinite(bc)) and np.mean(bc[-20:]) < BC_LOSS_DROP * np.mean(bc[:20]), bc[[0, -1]]
