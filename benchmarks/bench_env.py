@@ -22,7 +22,9 @@ call per step for every environment) against SuperSuit's vectorization of
 the PettingZoo env (``policies/train_sb3.make_vec_env``: one adapter step per
 copy). Agent-steps/s of the bare vector env (random actions, after a warm-up)
 and of SB3 PPO learning through it (``--sb3-ppo-steps`` timesteps, rollout and
-update included), and the ratio. Both paths run the same PPO configuration
+update included, after one warm-up rollout and update), and the ratio. The two
+paths are built side by side and timed alternated (SuperSuit, ours, SuperSuit,
+ours: ``--sb3-repeats``), so both see the same load; the load average is printed. Both paths run the same PPO configuration
 (``--sb3-n-steps``, ``--sb3-batch``, ``--sb3-epochs``; SB3's ``MlpPolicy``)
 with the same torch thread count (``--torch-threads``, default 1: on a shared
 2-core machine torch's two intra-op threads wait on each other at every op,
@@ -35,6 +37,7 @@ don't).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -136,68 +139,81 @@ def bench_functional(scenario: str, sizes, n_steps: int, repeats: int) -> list[t
     return rows
 
 
-def _time_vec(vec, n_steps: int) -> tuple[float, float]:
-    """Agent-steps/s of a vector env under random actions (after a warm-up),
-    and agent-steps per CPU-second of the process."""
+def _actions_fn(vec):
     import numpy as np
 
-    rng = np.random.default_rng(0)
-    space = vec.action_space
+    rng, space = np.random.default_rng(0), vec.action_space
+    if hasattr(space, "n"):
+        return lambda: rng.integers(0, space.n, vec.num_envs)
+    return lambda: rng.uniform(space.low, space.high, (vec.num_envs,) + space.shape).astype(np.float32)
 
-    def actions():
-        if hasattr(space, "n"):
-            return rng.integers(0, space.n, vec.num_envs)
-        return rng.uniform(space.low, space.high, (vec.num_envs,) + space.shape).astype(np.float32)
 
-    vec.reset()
-    for _ in range(5):
-        vec.step(actions())
+def _time_vec(vec, actions, n_steps: int) -> tuple[int, float, float]:
+    """``(agent-steps, wall s, CPU s)`` of ``n_steps`` vector-env steps under
+    random actions (the env already reset and warm)."""
     t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(n_steps):
         vec.step(actions())
-    n = vec.num_envs * n_steps
-    return n / (time.perf_counter() - t0), n / (time.process_time() - c0)
+    return vec.num_envs * n_steps, time.perf_counter() - t0, time.process_time() - c0
 
 
-def _time_ppo(vec, timesteps: int, ppo: dict) -> tuple[float, float, float]:
-    """Agent-steps/s of SB3 PPO learning through ``vec`` (after one warm-up
-    rollout and update), the share of that time spent in PPO's update, and
-    agent-steps per CPU-second of this process (every thread's; steadier than
-    wall time on a shared machine)."""
+def _ppo(vec, ppo: dict):
+    """SB3 PPO over ``vec`` (under ``VecMonitor``), warm: one rollout and
+    update already run (compiles, allocations), its ``train`` timed into
+    ``model.update_s``."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor
 
     model = PPO("MlpPolicy", VecMonitor(vec), verbose=0, device="cpu", **ppo)  # no seed: SuperSuit's ConcatVecEnv has no seed()
-    model.learn(total_timesteps=ppo["n_steps"] * vec.num_envs)  # compile, warm up
-    train, spent = model.train, [0.0]
+    model.learn(total_timesteps=ppo["n_steps"] * vec.num_envs)
+    train, model.update_s = model.train, 0.0
 
     def timed_train():
         t0 = time.perf_counter()
         train()
-        spent[0] += time.perf_counter() - t0
+        model.update_s += time.perf_counter() - t0
 
     model.train = timed_train
+    return model
+
+
+def _time_ppo(model, timesteps: int) -> tuple[int, float, float]:
+    """``(timesteps, wall s, CPU s)`` of ``PPO.learn`` (rollout and update)."""
     t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=timesteps, reset_num_timesteps=False)
-    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return timesteps / dt, spent[0] / dt, timesteps / cpu
+    return timesteps, time.perf_counter() - t0, time.process_time() - c0
 
 
-def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: int, ppo: dict) -> list[tuple]:
+def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: int, ppo: dict, repeats: int = 2) -> list[tuple]:
+    """Both vector envs built side by side and timed alternated (SuperSuit,
+    ours, SuperSuit, ours, ... ``repeats`` times each), first bare stepping,
+    then PPO: each path's totals over its repeats."""
     from formation.env.sb3_vec import FormationVecEnv
     from policies.train_sb3 import make_vec_env
 
+    names = ("SuperSuit over the PettingZoo env", "FormationVecEnv (batched, one jitted call)")
+    vecs = [make_vec_env(scenario, mode, n_envs)[0], FormationVecEnv(scenario, n_envs, action_mode=mode)]
+    steps = [max(n_steps // 10, 20), n_steps]  # SuperSuit is ~20x slower: fewer steps, similar seconds
+    acts = [_actions_fn(v) for v in vecs]
+    env_tot = [[0, 0.0, 0.0], [0, 0.0, 0.0]]
+    for v, a in zip(vecs, acts):
+        v.reset()
+        _time_vec(v, a, 5)  # compile and warm up
+    for _ in range(repeats):
+        for i, (v, a) in enumerate(zip(vecs, acts)):
+            env_tot[i] = [x + y for x, y in zip(env_tot[i], _time_vec(v, a, steps[i]))]
+    ppo_tot = [[0, 0.0, 0.0], [0, 0.0, 0.0]]
+    models = [_ppo(v, ppo) for v in vecs] if ppo_steps else []
+    for _ in range(repeats if ppo_steps else 0):
+        for i, m in enumerate(models):
+            ppo_tot[i] = [x + y for x, y in zip(ppo_tot[i], _time_ppo(m, ppo_steps))]
     rows = []
-    for name, make in (
-        ("SuperSuit over the PettingZoo env", lambda: make_vec_env(scenario, mode, n_envs)[0]),
-        ("FormationVecEnv (batched, one jitted call)", lambda: FormationVecEnv(scenario, n_envs, action_mode=mode)),
-    ):
-        vec = make()
-        steps = n_steps if "Formation" in name else max(n_steps // 10, 20)
-        env_rate, env_cpu = _time_vec(vec, steps)
-        ppo_rate, update_share, ppo_cpu = _time_ppo(vec, ppo_steps, ppo) if ppo_steps else (float("nan"),) * 3
-        rows.append((name, vec.num_envs, env_rate, ppo_rate, update_share, env_cpu, ppo_cpu))
-        vec.close()
+    for i, v in enumerate(vecs):
+        (n, w, c), (pn, pw, pc) = env_tot[i], ppo_tot[i]
+        share = models[i].update_s / pw if models else float("nan")
+        rate = (lambda a, b: a / b if b else float("nan"))
+        rows.append((names[i], v.num_envs, rate(n, w), rate(pn, pw), share, rate(n, c), rate(pn, pc)))
+        v.close()
     return rows
 
 
@@ -214,11 +230,12 @@ def main(argv=None) -> int:
     p.add_argument("--sb3", action="store_true", help="table 3: SB3 vector envs (needs stable-baselines3, supersuit)")
     p.add_argument("--sb3-scenario", default="rendezvous_v1")
     p.add_argument("--sb3-mode", default="wrench")
-    p.add_argument("--sb3-envs", type=int, default=64, help="environments in each vector env (x agents = sub-environments)")
+    p.add_argument("--sb3-envs", type=int, default=1024, help="environments in each vector env (x agents = sub-environments)")
     p.add_argument("--sb3-steps", type=int, default=50, help="vector-env steps timed (SuperSuit: a tenth, at least 20)")
-    p.add_argument("--sb3-ppo-steps", type=int, default=0, help="PPO timesteps timed per path (0: skip the PPO column)")
-    p.add_argument("--sb3-n-steps", type=int, default=32, help="PPO n_steps (rollout length per sub-environment), both paths")
-    p.add_argument("--sb3-batch", type=int, default=256, help="PPO batch_size, both paths")
+    p.add_argument("--sb3-ppo-steps", type=int, default=0, help="PPO timesteps timed per path and repeat (0: skip the PPO column)")
+    p.add_argument("--sb3-repeats", type=int, default=2, help="alternated timings of each path (SuperSuit, ours, SuperSuit, ours, ...)")
+    p.add_argument("--sb3-n-steps", type=int, default=16, help="PPO n_steps (rollout length per sub-environment), both paths")
+    p.add_argument("--sb3-batch", type=int, default=4096, help="PPO batch_size, both paths")
     p.add_argument("--sb3-epochs", type=int, default=2, help="PPO n_epochs, both paths")
     p.add_argument("--torch-threads", type=int, default=1, help="torch.set_num_threads for both paths (0: torch's default)")
     args = p.parse_args(argv)
@@ -245,8 +262,11 @@ def main(argv=None) -> int:
         if args.torch_threads:
             torch.set_num_threads(args.torch_threads)
         ppo = {"n_steps": args.sb3_n_steps, "batch_size": args.sb3_batch, "n_epochs": args.sb3_epochs}
-        rows = bench_sb3(args.sb3_scenario, args.sb3_mode, args.sb3_envs, args.sb3_steps, args.sb3_ppo_steps, ppo)
-        print(f"\nSB3 vector envs ({args.sb3_scenario}, {args.sb3_mode} mode, {args.sb3_envs} environments), agent-steps/s, same run")
+        load0 = os.getloadavg()
+        rows = bench_sb3(args.sb3_scenario, args.sb3_mode, args.sb3_envs, args.sb3_steps, args.sb3_ppo_steps, ppo, args.sb3_repeats)
+        load = lambda xs: ", ".join(f"{x:.1f}" for x in xs)  # noqa: E731
+        print(f"\nload average (1, 5, 15 min): before {load(load0)}, after {load(os.getloadavg())}; {os.cpu_count()} CPUs")
+        print(f"SB3 vector envs ({args.sb3_scenario}, {args.sb3_mode} mode, {args.sb3_envs} environments), agent-steps/s, same run")
         print(f"PPO (both paths): MlpPolicy, {ppo}, {args.sb3_ppo_steps} timesteps timed; torch threads {torch.get_num_threads()}")
         print("per s: wall clock; per CPU-s: the process's CPU time (every thread), steadier under load")
         head = ("env step/s", "PPO learn/s", "update share", "env per CPU-s", "PPO per CPU-s")
