@@ -4,8 +4,10 @@ functional env's throughput against batch size.
     python benchmarks/bench_env.py                     # both tables
     python benchmarks/bench_env.py --sizes 1,64,1024 --steps 20 --scenario rendezvous_v1
 
-Table 1: microseconds per ``ParallelEnv.step`` (median of repeats, fixed
-actions, resets included when an episode ends) for formation scenarios and
+Table 1: microseconds per ``ParallelEnv.step``, wall clock and the process's
+CPU time (median of repeats, fixed actions, resets included when an episode
+ends; the load average is printed beside: on a shared machine CPU time is the
+steadier figure) for formation scenarios and
 MPE2's ``simple_spread`` (``_v4`` in MPE2 1.2, ``_v3`` before; 3 agents;
 skipped, and said so, if ``mpe2`` is not installed), in the same run. One
 formation step is 0.5 s of simulated time: 50 RK4 substeps per agent, PWM,
@@ -48,25 +50,27 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 
-def time_parallel(env, actions_fn, n_steps: int, repeats: int) -> float:
-    """Median microseconds per step over ``repeats`` blocks of ``n_steps``."""
+def time_parallel(env, actions_fn, n_steps: int, repeats: int) -> tuple[float, float]:
+    """Median microseconds per step over ``repeats`` blocks of ``n_steps``:
+    ``(wall clock, CPU time of the process)``."""
     env.reset(seed=0)
     for _ in range(20):  # compile and warm up
         if not env.agents:
             env.reset()
         env.step(actions_fn(env))
-    blocks = []
+    walls, cpus = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(n_steps):
             if not env.agents:
                 env.reset()
             env.step(actions_fn(env))
-        blocks.append((time.perf_counter() - t0) / n_steps * 1e6)
-    return statistics.median(blocks)
+        walls.append((time.perf_counter() - t0) / n_steps * 1e6)
+        cpus.append((time.process_time() - c0) / n_steps * 1e6)
+    return statistics.median(walls), statistics.median(cpus)
 
 
-def bench_pettingzoo(scenarios, n_steps: int, repeats: int) -> list[tuple[str, int, float]]:
+def bench_pettingzoo(scenarios, n_steps: int, repeats: int) -> list[tuple[str, int, float, float]]:
     import numpy as np
 
     from formation.env import parallel_env
@@ -77,17 +81,17 @@ def bench_pettingzoo(scenarios, n_steps: int, repeats: int) -> list[tuple[str, i
             env = parallel_env(scenario=name, action_mode=mode)
             fixed = {a: (np.full(3, 0.3, np.float32) if mode == "wrench" else 0) for a in env.possible_agents}
             us = time_parallel(env, lambda e: {a: fixed[a] for a in e.agents}, n_steps, repeats)
-            rows.append((f"formation {name} ({mode})", len(env.possible_agents), us))
+            rows.append((f"formation {name} ({mode})", len(env.possible_agents), *us))
     spread = _mpe2_spread()
     if spread is None:
-        rows.append(("mpe2 simple_spread: SKIPPED (pip install mpe2)", 0, float("nan")))
+        rows.append(("mpe2 simple_spread: SKIPPED (pip install mpe2)", 0, float("nan"), float("nan")))
         return rows
     name, module = spread
     env = module.parallel_env(max_cycles=25)
     env.reset(seed=0)
     fixed = {a: env.action_space(a).sample() for a in env.possible_agents}
     us = time_parallel(env, lambda e: {a: fixed[a] for a in e.agents}, n_steps, repeats)
-    rows.append((f"mpe2 {name}", len(env.possible_agents), us))
+    rows.append((f"mpe2 {name}", len(env.possible_agents), *us))
     return rows
 
 
@@ -244,11 +248,12 @@ def main(argv=None) -> int:
 
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}; float32")
     if not args.skip_pettingzoo:
+        load0 = os.getloadavg()[0]
         rows = bench_pettingzoo(args.scenarios.split(","), args.pz_steps, args.repeats)
-        print("\nPettingZoo ParallelEnv.step latency (median of repeats)")
-        print(f"{'environment':58s} {'agents':>6s} {'us/step':>10s}")
-        for name, n, us in rows:
-            print(f"{name:58s} {n:6d} {us:10.1f}")
+        print(f"\nPettingZoo ParallelEnv.step latency (median of repeats; load average {load0:.1f} -> {os.getloadavg()[0]:.1f})")
+        print(f"{'environment':58s} {'agents':>6s} {'us/step':>10s} {'CPU us/step':>12s}")
+        for name, n, us, cpu in rows:
+            print(f"{name:58s} {n:6d} {us:10.1f} {cpu:12.1f}")
     if not args.skip_functional:
         sizes = [int(s) for s in args.sizes.split(",")]
         rows = bench_functional(args.scenario, sizes, args.steps, args.repeats)
