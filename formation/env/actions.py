@@ -109,26 +109,33 @@ def check_host_action(agent: str, mode: str, action, space) -> np.ndarray:
     """The adapter's check of one agent's action: a NumPy array the space contains
     up to clipping (continuous modes clip, as the functional env does).
 
+    Cheap when the action is good (a few NumPy calls; the message naming the
+    space is built only for a bad one): the adapter runs it for every agent at
+    every step.
+
     Raises:
         ValueError: naming the agent and the expected space, for a wrong
             shape, a NaN or infinite entry, or a motion index that is not an
             integer in ``0..N_MOTIONS - 1``.
     """
-    where = f"action of agent {agent!r} ({mode} mode, expected {space})"
+
+    def where() -> str:
+        return f"action of agent {agent!r} ({mode} mode, expected {space})"
+
     try:
-        x = np.asarray(action)
+        x = action if type(action) is np.ndarray else np.asarray(action)
     except Exception as e:  # noqa: BLE001 - anything NumPy cannot take
-        raise ValueError(f"{where}: not an array ({type(action).__name__})") from e
+        raise ValueError(f"{where()}: not an array ({type(action).__name__})") from e
     if x.dtype.kind not in "biuf":
-        raise ValueError(f"{where}: not numeric, got dtype {x.dtype}")
+        raise ValueError(f"{where()}: not numeric, got dtype {x.dtype}")
     if x.shape != space.shape:
-        raise ValueError(f"{where}: shape {x.shape}, expected {space.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError(f"{where}: non-finite value {x.tolist()}")
+        raise ValueError(f"{where()}: shape {x.shape}, expected {space.shape}")
+    if x.dtype.kind == "f" and not np.isfinite(x).all():
+        raise ValueError(f"{where()}: non-finite value {x.tolist()}")
     if mode == "motion":
         v = float(x)
         if v != round(v) or not 0 <= v <= N_MOTIONS - 1:
-            raise ValueError(f"{where}: motion index {x.tolist()!r} is not an integer in 0..{N_MOTIONS - 1}")
+            raise ValueError(f"{where()}: motion index {x.tolist()!r} is not an integer in 0..{N_MOTIONS - 1}")
         return np.asarray(int(v))
     return x.astype(np.float32)
 

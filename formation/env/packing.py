@@ -35,12 +35,16 @@ class Packer:
             self.slots.append((self.kinds.index(k), sizes[k], n))
             sizes[k] += n
 
-    def pack(self, tree) -> tuple:
-        leaves = jax.tree.leaves(tree)
+    def groups(self, tree) -> list[list]:
+        """The leaves of ``tree`` by buffer, in the order :meth:`pack` lays
+        them out (traced or host values alike)."""
         groups = [[] for _ in self.kinds]
-        for leaf, (g, _, _) in zip(leaves, self.slots):
-            groups[g].append(jnp.ravel(leaf))
-        return tuple(jnp.concatenate(parts) if parts else jnp.zeros((0,)) for parts in groups)
+        for leaf, (g, _, _) in zip(jax.tree.leaves(tree), self.slots):
+            groups[g].append(leaf)
+        return groups
+
+    def pack(self, tree) -> tuple:
+        return tuple(jnp.concatenate([jnp.ravel(x) for x in parts]) if parts else jnp.zeros((0,)) for parts in self.groups(tree))
 
     def unpack(self, buffers):
         leaves = [

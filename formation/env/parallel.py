@@ -6,11 +6,13 @@ Promises:
   are the scenario's. Observation and action spaces are built once and the
   same objects are returned on every call.
 * Dicts of NumPy at the boundary; inside, one jitted call per step
-  (:func:`kernels`: compiled once per scenario and shared by all action
-  modes and adapters; the state stays on the device, packed). Missing
-  actions (and those of finished agents) mean "fire nothing"; an action for
-  an unknown agent, of the wrong shape, non-finite, or a motion index
-  outside ``0..6`` raises ``ValueError`` naming the agent and the space.
+  (:func:`formation.env.kernels.kernels`: compiled once per scenario and
+  shared by all action modes and adapters; the state stays on the device,
+  packed; the actions go in as one float32 vector, everything the dicts
+  need comes back as another). Missing actions (and those of finished
+  agents) mean "fire nothing"; an action for an unknown agent, of the wrong
+  shape, non-finite, or a motion index outside ``0..6`` raises
+  ``ValueError`` naming the agent and the space.
 * ``observation_space`` is a finite ``Box`` (:mod:`formation.env.bounds`) that
   every observation lies in; ``state()`` is the global state
   (``FormationEnv.state_vector``) in ``state_space``.
@@ -26,7 +28,7 @@ Promises:
 * ``reset(seed=s)`` restarts the key stream from ``s`` (and seeds the action
   spaces); ``reset()`` continues it. The same seed and actions give the same
   trajectory, equal to the functional env's driven by the keys that
-  :func:`kernels` describes.
+  :func:`formation.env.kernels.kernels` describes.
 * ``render_mode="rgb_array"``: ``render()`` returns an ``(H, W, 3)`` uint8
   image; ``"human"``: each ``render()`` logs the last step to rerun
   (``formation.viz.LiveLogger``; a spawned viewer, or ``render_path=`` an .rrd).
@@ -35,7 +37,6 @@ Promises:
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -48,104 +49,14 @@ from formation.env import render as render_mod
 from formation.env.actions import N_MOTIONS
 from formation.env.config import make_config
 from formation.env.functional import FormationEnv
+from formation.env.kernels import AGENT_INFO, COMMON_INFO, Command, kernels, pack_params, state_kernel, unflatten_outputs
 from formation.env.live import log_live
-from formation.env.packing import Packer
 from formation.env.params import EnvParams
 from formation.thrusters import motion_masks
 
+__all__ = ["AGENT_INFO", "COMMON_INFO", "FormationParallelEnv", "kernels", "parallel_env", "state_kernel", "unflatten_outputs"]
+
 RENDER_MODES = ("rgb_array", "human")
-
-
-#: Scalar entries of ``info`` the adapter passes on to every agent's info dict.
-COMMON_INFO = ("phase", "phase_succeeded", "phase_failed", "success", "failure")
-#: Per-agent entries of ``info`` each agent's info dict carries (this step's
-#: air drawn, contact and bumper impulses: what the trainers log).
-AGENT_INFO = ("air_used_kg", "contacts", "edge_hits")
-
-
-@functools.lru_cache(maxsize=32)
-def kernels(core: FormationEnv):
-    """Jitted, packed ``reset`` and ``step`` of an env for the adapter, compiled
-    once per (scenario, episode length, rewards, dtype) and shared by every
-    adapter and action mode (``core`` has its action mode normalized).
-
-    Both take and return the adapter's key ``k`` and do ``k, use = split(k)``
-    inside, so the adapter's trajectory equals the functional env's driven by
-    those ``use`` keys. The state stays on the device as packed buffers
-    (:class:`~formation.env.packing.Packer`), and everything the host needs
-    comes back as one float32 vector (:func:`unflatten_outputs`).
-
-    A step is one device call: the actions come in encoded as the mode-free
-    command of :func:`formation.env.actions.encode` (a wrench, duty cycles and
-    ``use_wrench``) and :func:`formation.env.actions.thrust_command` maps them
-    inside the kernel (``lax.cond``: the allocator runs only in the wrench
-    mode), so every action mode shares the one compiled kernel.
-
-    ``reset`` and ``step`` are traced once per configuration per process (XLA's
-    persistent cache keeps the compiled code, not the traces:
-    ``docs/performance.md``, "Compile time"). The packed layout is read off
-    the state ``reset`` traces, so building and resetting traces ``core.reset``
-    once, not a second time for its shapes.
-
-    Both take the env's :class:`~formation.env.params.EnvParams` (traced:
-    any values, one compile; the adapter passes its own, ``params=``).
-
-    Returns:
-        ``(reset(key, params) -> (key, buffers, obs), step(key, buffers, wrench,
-        duty, use_wrench, params) -> (key, buffers, flat), unpack(buffers) -> EnvState)``.
-    """
-    layout: list[Packer] = []
-
-    def packer(state=None) -> Packer:
-        # The layout of the state reset returns: taken from reset's own trace
-        # (tracers carry the shapes and dtypes); traced for alone only if step
-        # or unpack is traced first.
-        if not layout:
-            if state is None:
-                state = jax.eval_shape(core.reset, jax.random.PRNGKey(0))[1]
-            layout.append(Packer(state))
-        return layout[0]
-
-    def reset(key, params):
-        key, use = jax.random.split(key)
-        obs, state = core.reset(use, params)
-        return key, packer(state).pack(state), obs
-
-    def step(key, buffers, wrench, duty, use_wrench, params):
-        key, use = jax.random.split(key)
-        state = packer().unpack(buffers)
-        mag, sat = act_mod.thrust_command(state.world_params, wrench, duty, use_wrench, state.done)
-        obs, state, rew, term, trunc, info = core.step_command(use, state, mag, sat, params)
-        f32 = lambda x: jnp.ravel(jnp.asarray(x, jnp.float32))  # noqa: E731
-        parts = [obs, rew, term, trunc] + [info[k] for k in AGENT_INFO] + [info[k] for k in COMMON_INFO]
-        return key, packer().pack(state), jnp.concatenate([f32(p) for p in parts])
-
-    reset_fn = jax.jit(reset)
-    step_fn = jax.jit(step)
-    unpack = jax.jit(lambda buffers: packer().unpack(buffers))
-    return reset_fn, step_fn, unpack
-
-
-@functools.lru_cache(maxsize=32)
-def state_kernel(core: FormationEnv):
-    """Jitted ``buffers -> state vector`` of :func:`kernels`' packed state
-    (compiled on the first ``state()`` call only)."""
-    _, example = jax.eval_shape(core.reset, jax.random.PRNGKey(0))
-    packer = Packer(example)
-    return jax.jit(lambda buffers: core.state_vector(packer.unpack(buffers)))
-
-
-def unflatten_outputs(flat: np.ndarray, n_agents: int, obs_size: int):
-    """Split the adapter kernel's float32 vector: ``(obs (A, D), rewards,
-    terminations, truncations, per-agent info dict of AGENT_INFO arrays, common info dict)``."""
-    a, d = n_agents, obs_size
-    i = a * d
-    obs = flat[:i].reshape(a, d)
-    n = 3 + len(AGENT_INFO)
-    rew, term, trunc, *per_agent = (flat[i + k * a : i + (k + 1) * a] for k in range(n))
-    rest = flat[i + n * a :]
-    common = {k: (bool(v) if k in ("phase_succeeded", "phase_failed", "success") else int(v)) for k, v in zip(COMMON_INFO, rest)}
-    return obs, rew, term > 0.5, trunc > 0.5, dict(zip(AGENT_INFO, per_agent)), common
 
 
 class FormationParallelEnv(ParallelEnv):
@@ -210,13 +121,13 @@ class FormationParallelEnv(ParallelEnv):
         core = dataclasses.replace(self.fenv, config=dataclasses.replace(self.fenv.config, action_mode="duty"))
         self._core = core
         self._reset_fn, self._step_fn, self._unpack = kernels(core)
-        self.params = self._check_params(params)
+        self.params = params
         a, n = len(self.possible_agents), self.fenv.n_thrusters
         self._mode = self.fenv.config.action_mode
         self._motion_duty = motion_masks(n).astype(np.float32)
-        self._use_wrench = np.asarray(self._mode == "wrench")
-        self._zero_wrench = np.zeros((a, 3), np.float32)
-        self._zero_duty = np.zeros((a, n), np.float32)
+        self._command = Command(a, n)
+        self._empty_command = self._command.empty(use_wrench=self._mode == "wrench")
+        self._obs_size = self.fenv.obs_size
         self._key = jax.random.PRNGKey(0)
         self._state = None
         self._cycles = 0
@@ -232,9 +143,21 @@ class FormationParallelEnv(ParallelEnv):
     def __setstate__(self, state):
         self.__init__(**state["init_args"])
         self.max_cycles = state["max_cycles"]
-        self.params = self._check_params(state["params"])
+        self.params = state["params"]
 
     # --- parameters -----------------------------------------------------------
+    @property
+    def params(self) -> EnvParams:
+        """The env parameters the kernels fly (set with ``params=``, a
+        ``reset(options={"params": ...})`` or by assignment: ``None``, a
+        dict of changes or an ``EnvParams``); packed for the step once per change."""
+        return self._params
+
+    @params.setter
+    def params(self, value) -> None:
+        self._params = self._check_params(value)
+        self._params_buffers = pack_params(self._core, self._params)
+
     def _check_params(self, params) -> EnvParams:
         """``params`` (``None``, a dict of changes or an ``EnvParams``) as the
         kernels' ``EnvParams``: the default's structure, its dtype, every leaf
@@ -291,7 +214,7 @@ class FormationParallelEnv(ParallelEnv):
         ignored (PettingZoo's own ``parallel_api_test`` passes
         ``{"options": 1}``)."""
         if options and "params" in options:
-            self.params = self._check_params(options["params"])
+            self.params = options["params"]
         if seed is not None:
             self._key = jax.random.PRNGKey(seed)
             for i, a in enumerate(self.possible_agents):
@@ -309,42 +232,38 @@ class FormationParallelEnv(ParallelEnv):
         """One control step for the live agents; returns the five PettingZoo dicts."""
         if self._state is None:
             raise RuntimeError("call reset() before step()")
-        wrench, duty = self._zero_wrench, self._zero_duty
-        live = self.agents
-        unknown = [a for a in actions if a not in self._index]
+        index, live = self._index, self.agents
+        unknown = [a for a in actions if a not in index]
         if unknown:
             raise ValueError(f"actions for unknown agent(s) {unknown!r}; this env's agents are {self.possible_agents}")
-        # Finished agents' actions are ignored (PettingZoo: they have left `agents`).
-        given = [
-            (self._index[a], act_mod.check_host_action(a, self._mode, act, self._act_spaces[a])) for a, act in actions.items() if a in live
-        ]
-        if self._mode == "wrench":
-            wrench = wrench.copy()
-            for i, act in given:
-                wrench[i] = act
-        elif self._mode == "duty":
-            duty = duty.copy()
-            for i, act in given:
-                duty[i] = act
-        else:
-            duty = duty.copy()
-            for i, act in given:
-                duty[i] = self._motion_duty[int(act)]
+        # The command vector (kernels.Command): a wrench row per agent in the
+        # wrench mode, a duty row otherwise (a motion's row of motion_masks);
+        # zero rows fire nothing. Finished agents' actions are ignored
+        # (PettingZoo: they have left `agents`).
+        command = self._empty_command.copy()
+        wrench, duty = self._command.rows(command)
+        mode, spaces_, motion = self._mode, self._act_spaces, self._mode == "motion"
+        rows = wrench if mode == "wrench" else duty
+        playing = set(live)
+        for a, act in actions.items():
+            if a in playing:
+                x = act_mod.check_host_action(a, mode, act, spaces_[a])
+                rows[index[a]] = self._motion_duty[x] if motion else x
         prev = self.host() if self.render_mode == "human" else None
-        self._key, self._state, flat = self._step_fn(self._key, self._state, wrench, duty, self._use_wrench, self.params)
+        self._key, self._state, flat = self._step_fn(self._key, self._state, command, self._params_buffers)
         self._cycles += 1
-        obs, rew, term, trunc, per_agent, common = unflatten_outputs(np.array(flat), len(self.possible_agents), self.fenv.obs_size)
+        obs, rew, term, trunc, per_agent, common = unflatten_outputs(np.array(flat), len(self.possible_agents), self._obs_size)
         if self.max_cycles is not None and self._cycles >= self.max_cycles:
-            trunc = trunc | ~term
+            trunc = [True] * len(trunc)  # and not terminated, below
         self._host_prev, self._host = prev, None
         o, r, te, tr, inf = {}, {}, {}, {}, {}
         for a in live:
-            i = self._index[a]
+            i = index[a]
             o[a] = obs[i]
-            r[a] = float(rew[i])
-            te[a] = bool(term[i])
-            tr[a] = bool(trunc[i]) and not te[a]
-            inf[a] = {**common, **{k: float(v[i]) for k, v in per_agent.items()}}
+            r[a] = rew[i]
+            te[a] = term[i]
+            tr[a] = trunc[i] and not term[i]
+            inf[a] = {**common, **{k: v[i] for k, v in per_agent.items()}}
         self.agents = [a for a in live if not (te[a] or tr[a])]
         if self.render_mode == "human":
             self.render()

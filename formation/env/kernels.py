@@ -1,0 +1,191 @@
+"""The PettingZoo adapter's device programs (:mod:`formation.env.parallel`).
+
+Promises:
+
+* :func:`kernels` of a :class:`~formation.env.FormationEnv` (its action mode
+  normalized) are the adapter's jitted ``reset``, ``step`` and ``unpack``,
+  compiled once per (scenario, episode length, rewards, dtype) and shared
+  by every adapter and action mode of that env.
+* A step is one device call that moves few arrays: the key, the packed
+  state (:class:`~formation.env.packing.Packer`, one buffer per dtype,
+  donated to the call), one float32 command vector (:class:`Command`) and
+  the packed :class:`~formation.env.params.EnvParams`; everything the host
+  needs comes back as one float32 vector (:func:`unflatten_outputs`).
+* Both programs do ``k, use = split(k)`` on the adapter's key, so the
+  adapter's trajectory equals the functional env's driven by those ``use``
+  keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from formation.env import actions as act_mod
+from formation.env.functional import FormationEnv
+from formation.env.packing import Packer
+
+#: Scalar entries of ``info`` the adapter passes on to every agent's info dict.
+COMMON_INFO = ("phase", "phase_succeeded", "phase_failed", "success", "failure")
+#: Per-agent entries of ``info`` each agent's info dict carries (this step's
+#: air drawn, contact and bumper impulses: what the trainers log).
+AGENT_INFO = ("air_used_kg", "contacts", "edge_hits")
+#: Entries of :data:`COMMON_INFO` that are flags (the others are integers).
+COMMON_FLAGS = ("phase_succeeded", "phase_failed", "success")
+#: XLA options of the adapter's programs. XLA:CPU's older (elemental) fusion
+#: emitters compile the adapter's step in half the CPU time of the default
+#: fusion emitters (rendezvous_v1 12.7 -> 7.8 s, goto_v1 8.4 -> 4.2 s) and
+#: run it as fast, with outputs equal bit for bit (``docs/performance.md``,
+#: "The PettingZoo step").
+COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+@dataclasses.dataclass(frozen=True)
+class Command:
+    """Layout of the step's float32 command vector for ``A`` agents and ``N``
+    thrusters: the mode-free command of :func:`formation.env.actions.encode`
+    in one array, ``[wrench (A * 3), duty (A * N), use_wrench]``.
+
+    The host fills it (a wrench row per agent in the wrench mode, a duty row
+    in the duty and motion modes) and the kernel reads it back with
+    :meth:`split`; ``use_wrench`` is 1.0 or 0.0.
+    """
+
+    n_agents: int
+    n_thrusters: int
+
+    @property
+    def size(self) -> int:
+        return self.n_agents * (3 + self.n_thrusters) + 1
+
+    def empty(self, use_wrench: bool) -> np.ndarray:
+        """A command that fires nothing (every row zero), in one action mode."""
+        cmd = np.zeros(self.size, np.float32)
+        cmd[-1] = 1.0 if use_wrench else 0.0
+        return cmd
+
+    def rows(self, cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Writable ``(A, 3)`` wrench and ``(A, N)`` duty views of a host ``cmd``."""
+        a, n = self.n_agents, self.n_thrusters
+        return cmd[: a * 3].reshape(a, 3), cmd[a * 3 : a * (3 + n)].reshape(a, n)
+
+    def split(self, cmd):
+        """``(wrench (A, 3), duty (A, N), use_wrench)`` of a traced ``cmd``."""
+        a, n = self.n_agents, self.n_thrusters
+        wrench = cmd[: a * 3].reshape(a, 3)
+        duty = cmd[a * 3 : a * (3 + n)].reshape(a, n)
+        return wrench, duty, cmd[-1] > 0.5
+
+
+@functools.lru_cache(maxsize=32)
+def kernels(core: FormationEnv):
+    """Jitted, packed ``reset`` and ``step`` of an env for the adapter, compiled
+    once per (scenario, episode length, rewards, dtype) and shared by every
+    adapter and action mode (``core`` has its action mode normalized).
+
+    Both take and return the adapter's key ``k`` and do ``k, use = split(k)``
+    inside, so the adapter's trajectory equals the functional env's driven by
+    those ``use`` keys. The state stays on the device as packed buffers
+    (:class:`~formation.env.packing.Packer`; ``step`` donates them, so the
+    state is updated in place), and everything the host needs comes back as
+    one float32 vector (:func:`unflatten_outputs`).
+
+    A step is one device call: the actions come in as the :class:`Command`
+    vector (the mode-free command of :func:`formation.env.actions.encode`)
+    and :func:`formation.env.actions.thrust_command` maps them inside the
+    kernel (``lax.cond``: the allocator runs only in the wrench mode), so
+    every action mode shares the one compiled kernel. The env's
+    :class:`~formation.env.params.EnvParams` (traced: any values, one compile)
+    come in packed too (:func:`params_packer`).
+
+    ``reset`` and ``step`` are traced once per configuration per process (XLA's
+    persistent cache keeps the compiled code, not the traces:
+    ``docs/performance.md``, "Compile time"). The packed layout is read off
+    the state ``reset`` traces, so building and resetting traces ``core.reset``
+    once, not a second time for its shapes.
+
+    Returns:
+        ``(reset(key, params) -> (key, buffers, obs), step(key, buffers, command,
+        params_buffers) -> (key, buffers, flat), unpack(buffers) -> EnvState)``.
+    """
+    layout: list[Packer] = []
+    command = Command(core.n_agents, core.n_thrusters)
+    params_layout = params_packer(core)
+
+    def packer(state=None) -> Packer:
+        # The layout of the state reset returns: taken from reset's own trace
+        # (tracers carry the shapes and dtypes); traced for alone only if step
+        # or unpack is traced first.
+        if not layout:
+            if state is None:
+                state = jax.eval_shape(core.reset, jax.random.PRNGKey(0))[1]
+            layout.append(Packer(state))
+        return layout[0]
+
+    def reset(key, params):
+        key, use = jax.random.split(key)
+        obs, state = core.reset(use, params)
+        return key, packer(state).pack(state), obs
+
+    def step(key, buffers, cmd, params_buffers):
+        key, use = jax.random.split(key)
+        state = packer().unpack(buffers)
+        params = params_layout.unpack(params_buffers)
+        wrench, duty, use_wrench = command.split(cmd)
+        mag, sat = act_mod.thrust_command(state.world_params, wrench, duty, use_wrench, state.done)
+        obs, state, rew, term, trunc, info = core.step_command(use, state, mag, sat, params)
+        f32 = lambda x: jnp.ravel(jnp.asarray(x, jnp.float32))  # noqa: E731
+        parts = [obs, rew, term, trunc] + [info[k] for k in AGENT_INFO] + [info[k] for k in COMMON_INFO]
+        return key, packer().pack(state), jnp.concatenate([f32(p) for p in parts])
+
+    jit = functools.partial(jax.jit, compiler_options=compiler_options())
+    reset_fn = jit(reset)
+    step_fn = jit(step, donate_argnums=(1,))
+    unpack = jit(lambda buffers: packer().unpack(buffers))
+    return reset_fn, step_fn, unpack
+
+
+@functools.lru_cache(maxsize=32)
+def params_packer(core: FormationEnv) -> Packer:
+    """The packed layout of ``core``'s :class:`~formation.env.params.EnvParams`
+    (every leaf a scalar: one buffer per dtype), as :func:`kernels`' step takes them."""
+    return Packer(core.default_params())
+
+
+def pack_params(core: FormationEnv, params) -> tuple:
+    """``params`` as the device buffers :func:`kernels`' step takes (built once
+    per change of the params, not per step)."""
+    return jax.device_put(tuple(np.concatenate([np.ravel(np.asarray(x)) for x in g]) for g in params_packer(core).groups(params)))
+
+
+@functools.lru_cache(maxsize=32)
+def state_kernel(core: FormationEnv):
+    """Jitted ``buffers -> state vector`` of :func:`kernels`' packed state
+    (compiled on the first ``state()`` call only)."""
+    _, example = jax.eval_shape(core.reset, jax.random.PRNGKey(0))
+    packer = Packer(example)
+    return jax.jit(lambda buffers: core.state_vector(packer.unpack(buffers)), compiler_options=compiler_options())
+
+
+def compiler_options() -> dict | None:
+    """:data:`COMPILER_OPTIONS` on the CPU (XLA:CPU options), ``None`` elsewhere."""
+    return dict(COMPILER_OPTIONS) if jax.default_backend() == "cpu" else None
+
+
+def unflatten_outputs(flat: np.ndarray, n_agents: int, obs_size: int):
+    """Split the step kernel's float32 vector (on the host): ``(obs (A, D)``
+    (a view of ``flat``), ``rewards`` (floats), ``terminations``,
+    ``truncations`` (bools), per-agent info dict of AGENT_INFO lists (floats),
+    common info dict ``)``; each per-agent list is in the env's agent order."""
+    a, d = n_agents, obs_size
+    i = a * d
+    obs = flat[:i].reshape(a, d)
+    tail = flat[i:].tolist()  # Python floats at once: cheaper than one float() per entry
+    n = 3 + len(AGENT_INFO)
+    rew, term, trunc, *per_agent = (tail[k * a : (k + 1) * a] for k in range(n))
+    common = {k: (bool(v) if k in COMMON_FLAGS else int(v)) for k, v in zip(COMMON_INFO, tail[n * a :])}
+    return obs, rew, [t > 0.5 for t in term], [t > 0.5 for t in trunc], dict(zip(AGENT_INFO, per_agent)), common
