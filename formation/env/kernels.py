@@ -138,7 +138,7 @@ def kernels(core: FormationEnv):
         wrench, duty, use_wrench = command.split(cmd)
         mag, sat = act_mod.thrust_command(state.world_params, wrench, duty, use_wrench, state.done)
         obs, state, rew, term, trunc, info = core.step_command(use, state, mag, sat, params)
-        f32 = lambda x: jnp.ravel(jnp.asarray(x, jnp.float32))  # noqa: E731
+        f32 = lambda x: jnp.ravel(jnp.asarray(x, jnp.float32))
         parts = [obs, rew, term, trunc] + [info[k] for k in AGENT_INFO] + [info[k] for k in COMMON_INFO]
         return key, packer().pack(state), jnp.concatenate([f32(p) for p in parts])
 

@@ -49,7 +49,15 @@ from formation.env import render as render_mod
 from formation.env.actions import N_MOTIONS
 from formation.env.config import make_config
 from formation.env.functional import FormationEnv
-from formation.env.kernels import AGENT_INFO, COMMON_INFO, Command, kernels, pack_params, state_kernel, unflatten_outputs
+from formation.env.kernels import (
+    AGENT_INFO,
+    COMMON_INFO,
+    Command,
+    kernels,
+    pack_params,
+    state_kernel,
+    unflatten_outputs,
+)
 from formation.env.live import log_live
 from formation.env.params import EnvParams
 from formation.thrusters import motion_masks
