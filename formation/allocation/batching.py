@@ -3,7 +3,9 @@
 Promise: :func:`to_internal` / :func:`from_internal` move a broadcast batch to the
 trailing axis and back (the kernel is written structure-of-arrays, batch last);
 :func:`chunked` runs a kernel over that axis a cache-sized chunk at a time;
-:func:`norm0` is an overflow-safe 2-norm over axis 0 with a finite derivative at 0.
+:func:`norm0` is an overflow-safe 2-norm over axis 0 with a finite derivative at 0;
+:func:`sum0`, :func:`max0`, :func:`all0` reduce over a (short, static) axis 0 as
+elementwise chains.
 """
 
 from __future__ import annotations
@@ -55,11 +57,38 @@ def chunked(kernel, args, nb, chunk):
     return tuple(jnp.moveaxis(o, 0, -2).reshape(o.shape[1:-1] + (count * chunk,))[..., :nb] for o in outs)
 
 
+def _fold0(op, v):
+    out = v[0]
+    for k in range(1, v.shape[0]):
+        out = op(out, v[k])
+    return out
+
+
+# The reductions over the 3 wrench axes or the N thrusters are written as chains of
+# elementwise ops, not ``jnp.sum(..., axis=0)``: XLA:CPU (jax 0.10.2) sends a
+# reduction over the major axis of a (3, B) or (N, B) array to a library kernel
+# ("ynn_fusion") that took 25-40 us per 4,096 problems each, as long as a whole
+# Newton step's elementwise fusions (measured, issue 15, third round).
+def sum0(v):
+    """``jnp.sum(v, axis=0)`` as an unrolled chain of adds (``v.shape[0]`` static, small)."""
+    return _fold0(jnp.add, v)
+
+
+def max0(v):
+    """``jnp.max(v, axis=0)`` as an unrolled chain of ``maximum``."""
+    return _fold0(jnp.maximum, v)
+
+
+def all0(v):
+    """``jnp.all(v, axis=0)`` as an unrolled chain of ``&``."""
+    return _fold0(jnp.logical_and, v)
+
+
 def norm0(v):
     """2-norm over axis 0, scaled so that huge entries do not overflow and tiny ones
     do not underflow; its derivative at ``v = 0`` is 0, not NaN."""
-    big = jnp.max(jnp.abs(v), axis=0)
+    big = max0(jnp.abs(v))
     nz = big > 0
     safe = jnp.where(nz, big, 1)
-    ssq = jnp.sum((v / safe) ** 2, axis=0)
+    ssq = sum0((v / safe) ** 2)
     return jnp.where(nz, safe * jnp.sqrt(jnp.where(nz, ssq, 1)), 0)

@@ -16,7 +16,7 @@ Iteration. The dual function ``g(lam) = lam'b - sum_k phi_k(a_k' lam)`` is conca
 and piecewise quadratic, with gradient ``b - A x(lam)``. Each step maximizes the
 proximal model ``g(lam) - |lam - centre|^2 / (2 rho)``: a semismooth Newton
 direction from the 3 x 3 system ``(A D A' + I / rho) d = b - A x - (lam - centre) / rho``
-(``D`` flags the thrusters strictly inside their bounds; unrolled Cholesky), then
+(``D`` flags the thrusters strictly inside their bounds; unrolled adjugate solve), then
 the *exact* maximizer along ``d`` (the model's derivative along ``d`` is piecewise
 linear with at most ``2 N`` kinks; all are evaluated at once, no sort; the search
 is carried out in units of ``|d|`` so that a demand of 1e-30 does not underflow
@@ -40,49 +40,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from formation.allocation.linalg3 import adjugate_solve3
+
 
 #: Up to this many thrusters the line search is unrolled (see :func:`exact_step`).
 UNROLL_MAX_THRUSTERS = 8
-
-
-def gram_products(a: jnp.ndarray) -> jnp.ndarray:
-    """Upper triangle of ``a_k a_k'`` for every column, for assembling ``A D A'``.
-
-    Args:
-        a: ``(3, N, ...)`` matrix (batch trailing).
-
-    Returns:
-        ``(6, N, ...)``: rows ``00, 01, 02, 11, 12, 22``.
-    """
-    return jnp.stack([a[0] * a[0], a[0] * a[1], a[0] * a[2], a[1] * a[1], a[1] * a[2], a[2] * a[2]])
-
-
-def cholesky_solve3(h: tuple, r: tuple) -> tuple:
-    """Solve ``H d = r`` for symmetric positive definite 3 x 3 ``H``, unrolled.
-
-    Args:
-        h: six arrays ``(h00, h01, h02, h11, h12, h22)`` (any common shape).
-        r: three arrays, the right-hand side.
-
-    Returns:
-        Three arrays, ``d``. Pivots are floored at the dtype's tiny so a singular
-        ``H`` gives a large but finite ``d`` rather than NaN.
-    """
-    h00, h01, h02, h11, h12, h22 = h
-    tiny = jnp.finfo(jnp.result_type(h00)).tiny
-    l00 = jnp.sqrt(jnp.maximum(h00, tiny))
-    l10 = h01 / l00
-    l20 = h02 / l00
-    l11 = jnp.sqrt(jnp.maximum(h11 - l10 * l10, tiny))
-    l21 = (h12 - l20 * l10) / l11
-    l22 = jnp.sqrt(jnp.maximum(h22 - l20 * l20 - l21 * l21, tiny))
-    y0 = r[0] / l00
-    y1 = (r[1] - l10 * y0) / l11
-    y2 = (r[2] - l20 * y0 - l21 * y1) / l22
-    d2 = y2 / l22
-    d1 = (y1 - l21 * d2) / l11
-    d0 = (y0 - l10 * d1 - l20 * d2) / l00
-    return d0, d1, d2
 
 
 # The Newton matrix ``A D A'`` uses ``D_k = d clip(z_k, lo_k, hi_k) / dz_k`` as JAX
@@ -135,6 +97,15 @@ def _ray(z, q, qh, lo, hi):
     return enter, leave, s
 
 
+def _clamp(t, lo, hi):
+    """``clip(t, lo, hi)`` for ``lo <= hi`` as two compares and two selects: the
+    NaN-propagating ``min``/``max`` that ``jnp.clip`` lowers to cost more on
+    XLA:CPU, and the kink loop of :func:`exact_step` has ``2 N^2`` of them (no NaN
+    reaches it: kinks are finite). Only for values that no derivative flows
+    through (its derivative at a tie differs from ``jnp.clip``'s 1/2)."""
+    return jnp.where(t < lo, lo, jnp.where(t > hi, hi, t))
+
+
 def exact_step(z, q, qh, lo, hi, slope, prox):
     """Exact maximizer ``alpha >= 0`` of the proximal dual model along ``lam + alpha d``.
 
@@ -169,7 +140,7 @@ def exact_step(z, q, qh, lo, hi, slope, prox):
         for t in enter + leave:
             psi = c - t * prox
             for k in range(n):
-                psi = psi - s[k] * jnp.clip(t, enter[k], leave[k])
+                psi = psi - s[k] * _clamp(t, enter[k], leave[k])
             alpha_lo = jnp.where((t > 0) & (psi >= 0), jnp.maximum(alpha_lo, t), alpha_lo)
     else:
         e_all, l_all, s_all = jnp.stack(enter), jnp.stack(leave), jnp.stack(s)
@@ -271,14 +242,41 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
     batch = jnp.broadcast_shapes(b.shape[1:], lo.shape[1:], hi.shape[1:], a.shape[2:])
     cols = [(a[0, k], a[1, k], a[2, k]) for k in range(n)]
     grams = [(c[0] * c[0], c[0] * c[1], c[0] * c[2], c[1] * c[1], c[1] * c[2], c[2] * c[2]) for c in cols]
-    lo_k = [lo[k] for k in range(n)]
-    hi_k = [hi[k] for k in range(n)]
+    # The bounds' rows are sliced where they are used (inside the loop and its
+    # cond), not once outside: sliced outside, XLA copied each of the 2 N rows
+    # into a buffer of its own for the loop (measured, issue 15, third round).
+    def rows(v):
+        return [v[k] for k in range(n)]
     inv_rho = jnp.asarray(1.0 / rho, dtype)
     one, half, zero = (jnp.asarray(v, dtype) for v in (1.0, 0.5, 0.0))
 
     def thrusts(lam):
         z = [_dot3(c, lam) for c in cols]
+        lo_k, hi_k = rows(lo), rows(hi)
         return z, [jnp.clip(z[k], lo_k[k], hi_k[k]) for k in range(n)]
+
+    def gradient(x, lam, centre):
+        """Gradient of the proximal model: wrench residual minus the proximal pull."""
+        gp = [b[j] - inv_rho * (lam[j] - centre[j]) for j in range(3)]
+        for k in range(n):
+            gp = [gp[j] - cols[k][j] * x[k] for j in range(3)]
+        return gp
+
+    def search_inputs(lam, d, inv_size, centre):
+        """The line search's arguments, from the per-problem 3-vectors only."""
+        z, x = thrusts(lam)
+        gp = gradient(x, lam, centre)
+        dh = [dj * inv_size for dj in d]
+        q = [_dot3(c, d) for c in cols]
+        qh = [_dot3(c, dh) for c in cols]
+        slope = (dh[0] * gp[0] + dh[1] * gp[1] + dh[2] * gp[2]) * inv_size
+        return z, q, qh, rows(lo), rows(hi), slope, inv_rho, inv_size
+
+    def exact(*v):
+        return exact_step(*search_inputs(*v)[:-1])
+
+    def guarded(*v):
+        return guarded_step(*search_inputs(*v))
 
     searched = iterations if searched is None else min(searched, iterations)
 
@@ -299,17 +297,16 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
             for k in range(n):
                 moved = moved | (jnp.abs(x[k] - x_prev[k]) > settle_tol)
             used = jnp.where(moved, i, used)  # x_i differs from x_(i-1): step i-1 counted
-        # gradient of the proximal model: wrench residual minus the proximal pull
-        gp = [b[j] - inv_rho * (lam[j] - centre[j]) for j in range(3)]
+        gp = gradient(x, lam, centre)
+        lo_k, hi_k = rows(lo), rows(hi)
         h = [jnp.zeros(batch, dtype) + (inv_rho if m in (0, 3, 5) else 0) for m in range(6)]
         for k in range(n):
-            gp = [gp[j] - cols[k][j] * x[k] for j in range(3)]
             # D_k = d clip / dz: 1 inside, 1/2 on a bound (see above), 0 outside
             free = (z[k] > lo_k[k]) & (z[k] < hi_k[k])
             tie = (z[k] == lo_k[k]) | (z[k] == hi_k[k])
             dk = jnp.where(free, one, jnp.where(tie, half, zero))
             h = [h[m] + dk * grams[k][m] for m in range(6)]
-        d = cholesky_solve3(tuple(h), tuple(gp))
+        d = adjugate_solve3(tuple(h), tuple(gp))
         # Line search in units of |d|: |d|^2 underflows float32 for tiny demands.
         size = safe_norm3(d)
         # A step below the dtype's smallest normal number counts as none: 1 / size
@@ -317,20 +314,19 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
         # an out-of-reach demand at its elastic optimum, 1 of 131,072 random ones)
         moving = size >= jnp.finfo(dtype).tiny
         inv_size = jnp.where(moving, 1 / jnp.where(moving, size, 1), 0)
-        dh = [dj * inv_size for dj in d]
-        q = [_dot3(c, d) for c in cols]
-        qh = [_dot3(c, dh) for c in cols]
-        slope = (dh[0] * gp[0] + dh[1] * gp[1] + dh[2] * gp[2]) * inv_size
         # One loop, the kind of step chosen by the (scalar) step index: a second
         # loop would repeat the whole Newton assembly, and the branches of the cond
         # keep their outputs in memory, so neither XLA nor autodiff's transposed
         # loop copies the line search into its consumers (measured: the Jacobian's
         # optimized HLO 18 -> 4.5 MB, its compile 37 -> 17 s CPU; run time +10 %).
-        line_search = (z, q, qh, lo_k, hi_k, slope, inv_rho, inv_size)
+        # The cond takes only per-problem 3-vectors (and the bounds) and rebuilds
+        # the per-thruster z = A' lam, q = A' d inside: passing z, q, q / |d| made
+        # XLA write 24 per-thruster arrays per step for it (issue 15, third round).
+        line_search = (lam, tuple(d), inv_size, centre)
         if searched == iterations:
-            alpha = exact_step(*line_search[:-1])
+            alpha = exact(*line_search)
         else:
-            alpha = jax.lax.cond(i < searched, lambda *v: exact_step(*v[:-1]), guarded_step, *line_search)
+            alpha = jax.lax.cond(i < searched, exact, guarded, *line_search)
         # d = 0 (converged): alpha = 1, a constant, so derivatives flow through d.
         alpha = jnp.where(moving, alpha, 1)
         return lam, (alpha, *d), centre, (tuple(x) if track else x_prev), used

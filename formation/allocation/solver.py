@@ -46,9 +46,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from formation.allocation.batching import chunked, from_internal, norm0, to_internal
+from formation.allocation.batching import all0, chunked, from_internal, max0, norm0, sum0, to_internal
 from formation.allocation.defaults import DEFAULTS, MIN_TORQUE_ARM_M, PAPER_FAST_F64, default_schedule, default_weights
-from formation.allocation.dual_newton import cholesky_solve3, dual_newton, gram_products, proximal_model
+from formation.allocation.dual_newton import dual_newton, proximal_model
+from formation.allocation.linalg3 import cholesky_solve3, gram_products
 from formation.allocation.result import AllocationResult
 from formation.params import ThrusterParams
 from formation.thrusters import nominal_wrench_matrix
@@ -180,21 +181,21 @@ def _solve(a, b, lb, ub, *, weights, dual0, iterations, first, inner, rho, toler
     # Normalize: rows by sqrt(w), columns to unit RMS norm, thrust by its largest bound.
     sw = jnp.sqrt(w_i)  # (3, Bw)
     a_w = a_i * sw[:, None]
-    gamma = jnp.sqrt(jnp.mean(jnp.sum(a_w * a_w, axis=0), axis=0))  # (Ba,)
+    gamma = jnp.sqrt(sum0(sum0(a_w * a_w)) / n)  # (Ba,)
     gamma = jnp.where(gamma > 0, gamma, 1)
     a_n = a_w / gamma
     nb = math.prod(batch_shape)
-    bounds_ok = jnp.broadcast_to(jnp.all(lb_i <= ub_i, axis=0), (nb,))
+    bounds_ok = jnp.broadcast_to(all0(lb_i <= ub_i), (nb,))
     ub_i = jnp.maximum(ub_i, lb_i)  # traced lb > ub: the thruster sits at lb (flagged)
-    u = jnp.max(jnp.maximum(jnp.abs(lb_i), jnp.abs(ub_i)), axis=0)
+    u = max0(jnp.maximum(jnp.abs(lb_i), jnp.abs(ub_i)))
     u = jnp.where(u > 0, u, 1)
     lo, hi = lb_i / u, ub_i / u
 
-    finite = jnp.broadcast_to(jnp.all(jnp.isfinite(b_i), axis=0), (nb,))
+    finite = jnp.broadcast_to(all0(jnp.isfinite(b_i)), (nb,))
     b_i = jnp.broadcast_to(b_i, (3, nb))
     b_safe = jnp.where(finite[None], b_i, 0)
     beta = sw * b_safe / (gamma * u)
-    reach = jnp.sum(jnp.sqrt(jnp.sum(a_n * a_n, axis=0)), axis=0)  # >= radius of the reachable set
+    reach = sum0(jnp.sqrt(sum0(a_n * a_n)))  # >= radius of the reachable set
     size = norm0(beta)
     limit = max_demand * reach
     beta = beta * jnp.where(size > limit, limit / jnp.where(size > 0, size, 1), 1)
@@ -204,7 +205,7 @@ def _solve(a, b, lb, ub, *, weights, dual0, iterations, first, inner, rho, toler
     cold = jnp.broadcast_to(_pinv_guess(a_n, beta), beta.shape)
     if rest:
         warm = rest[0] * gamma / (u * sw)
-        warm = jnp.where(jnp.all(jnp.isfinite(warm), axis=0)[None], warm, cold)
+        warm = jnp.where(all0(jnp.isfinite(warm))[None], warm, cold)
         warm = jnp.broadcast_to(warm, beta.shape)
         better = proximal_model(a_n, beta, lo, hi, warm, cold, rho) >= proximal_model(a_n, beta, lo, hi, cold, cold, rho)
         lam0 = jnp.where(better[None], warm, cold)
@@ -228,7 +229,7 @@ def _solve(a, b, lb, ub, *, weights, dual0, iterations, first, inner, rho, toler
     # a non-finite demand commands nothing: the least thrust the bounds allow
     x = jnp.where(finite[None], x, jnp.clip(jnp.zeros_like(x), lb_i, ub_i))
     lam = jnp.where(finite[None], lam, 0)
-    wrench = jnp.sum(a_i * x[None], axis=1)
+    wrench = sum0(jnp.moveaxis(a_i * x[None], 1, 0))
     residual = b_safe - wrench
     rnorm = norm0(sw * residual)
     one_thruster = gamma * u  # weighted reach of a unit-RMS column at full thrust
@@ -256,17 +257,17 @@ def _certified(a_n, beta, x_n, lo, hi, tolerance):
     how far the set reaches beyond ``A x`` towards ``beta``, times ``|r|``) is within
     ``tolerance |r|``. The wrench is then within ``sqrt(tolerance |r|)`` of the
     closest reachable one, and ``x = clip(A' lam)`` is least-norm for its wrench."""
-    r = beta - jnp.sum(a_n * x_n[None], axis=1)
+    r = beta - sum0(jnp.moveaxis(a_n * x_n[None], 1, 0))
     rn = norm0(r)
-    v = jnp.sum(a_n * r[:, None], axis=0)
-    gap = jnp.sum(jnp.maximum(v, 0) * (hi - x_n) + jnp.maximum(-v, 0) * (x_n - lo), axis=0)
+    v = sum0(a_n * r[:, None])
+    gap = sum0(jnp.maximum(v, 0) * (hi - x_n) + jnp.maximum(-v, 0) * (x_n - lo))
     return (rn <= tolerance) | (gap <= tolerance * rn)
 
 
 def _pinv_guess(a_n, beta):
     """``2 (A A')^-1 b``: the pseudo-inverse dual, doubled because about half the
     thrusters of a push-only layout clip to zero (``docs/allocation.md``)."""
-    h = jnp.sum(gram_products(a_n), axis=1)
+    h = sum0(jnp.moveaxis(gram_products(a_n), 1, 0))
     eps = jnp.finfo(a_n.dtype).eps
     scale = (h[0] + h[3] + h[5]) * eps
     h = (h[0] + scale, h[1], h[2], h[3] + scale, h[4], h[5] + scale)
