@@ -36,7 +36,6 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import PRNGKeyArray
 
 from formation import pwm
@@ -47,7 +46,6 @@ from formation.shapes import AgentInts, Magnitudes, Wrench
 from formation.thrusters import directed_motion_command
 from formation.world import broadphase, latch
 from formation.world.contact import (
-    REACH_MARGIN,
     bumper_edges_xy,
     drop_edges_xy,
     edge_touches,
@@ -55,6 +53,7 @@ from formation.world.contact import (
     separation_m,
     touches,
 )
+from formation.world.freeflight import free_flight
 from formation.world.params import WorldParams, check_agent_axis, tilt_accel_m_s2
 from formation.world.state import StepEvents, SubstepTrace, WorldState
 
@@ -177,64 +176,6 @@ def _interactions(params: WorldParams, kin, grounded, carry: WorldCarry, group):
         n_edge_events=carry.n_edge_events + edge_began.astype(jnp.int32),
     )
     return kin, lost_after, carry
-
-
-#: Slack of :func:`free_flight`'s displacement bound: relative, and absolute
-#: in m. DESIGN: far above float32's rounding of the bound and of a carried
-#: coordinate (1.2e-7 relative; 4e-6 m at 32 m), far below any gap it guards.
-FREE_FLIGHT_SLACK = 1e-3
-FREE_FLIGHT_SLACK_M = 1e-4
-
-
-def reach_bound_m(params: WorldParams, state: WorldState, drive, body) -> jnp.ndarray:
-    """``(A,)`` bound on how far each slider's centre moves in one control step, m.
-
-    RK4 changes a velocity by ``dt`` times a weighted mean of its four stage
-    accelerations, each at most ``a_max = max_s |F_s| / m + |g|`` (the
-    step's largest full-supply body force, ``supply <= 1``, and the tilt),
-    and moves the centre by ``dt`` times a weighted mean of stage velocities;
-    summed over the ``S`` substeps of ``T = S dt`` the displacement is at
-    most ``|v0| T + a_max T^2 / 2``, which the contacts, edges and a grounded
-    slider's stop only ever reduce when they do not act. With
-    :data:`FREE_FLIGHT_SLACK` and :data:`FREE_FLIGHT_SLACK_M` on top.
-    """
-    timing = params.slider.timing
-    t = timing.substeps_per_control * timing.substep_dt_s
-    s6 = state.sliders.state
-    speed = jnp.sqrt(s6[:, 3] * s6[:, 3] + s6[:, 4] * s6[:, 4])  # body or inertial: one norm
-    force = jnp.max(jnp.sqrt(drive.fx * drive.fx + drive.fy * drive.fy), axis=0)
-    accel = force * body.inv_mass + jnp.sqrt(body.gx * body.gx + body.gy * body.gy)
-    return (speed * t + 0.5 * accel * (t * t)) * (1.0 + FREE_FLIGHT_SLACK) + FREE_FLIGHT_SLACK_M
-
-
-def free_flight(params: WorldParams, state: WorldState, drive, body) -> jnp.ndarray:
-    """Whether one control step from ``state`` certainly needs no contact,
-    edge or weld work (scalar bool, one environment).
-
-    True when no slider is latched, touching another or an edge, and, with
-    each slider's displacement bounded by :func:`reach_bound_m`, no active
-    pair can come within the contact gate's reach (the radii plus
-    ``REACH_MARGIN``) and no active slider's rim (bumper; centre for drop
-    edges) can reach an edge. Then every substep's contact gate is closed and
-    every edge clamp is the identity, so the substeps without them give the
-    same result bit for bit. A NaN anywhere gives False.
-    """
-    a = params.n_agents
-    radius = params.slider.platform.radius_m
-    active = ~state.lost
-    s6 = state.sliders.state
-    x, y = s6[:, 0], s6[:, 1]
-    d = reach_bound_m(params, state, drive, body)
-    size = params.table.size_m
-    rim = radius if params.edge_mode == "bumper" else jnp.zeros_like(radius)
-    room = jnp.minimum(jnp.minimum(x - rim, size[0] - rim - x), jnp.minimum(y - rim, size[1] - rim - y))
-    free = jnp.all((room > d) | ~active) & ~jnp.any(state.edge_touching)
-    if a > 1:
-        gap = jnp.sqrt(pair_dist2(x, y)) - (radius[:, None] + radius[None, :]) * (1.0 + REACH_MARGIN)
-        pair = active[:, None] & active[None, :] & ~np.eye(a, dtype=bool)
-        free = free & jnp.all((gap > d[:, None] + d[None, :]) | ~pair)
-        free = free & ~jnp.any(state.touching) & jnp.all(state.latch_root < 0)
-    return free
 
 
 def _full_substeps(operand, consts):

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from formation import slider as slider_mod
-from formation.world import default_world_params, initial_world_state, step
+from formation.world import default_world_params, freeflight, initial_world_state, step
 
 # The module, not the function `formation.world.step` that shadows it.
 world_step = importlib.import_module("formation.world.step")
@@ -38,7 +38,7 @@ def _drive_body(params, state, command):
 
 @jax.jit
 def _free(state, command):
-    return world_step.free_flight(PARAMS, state, *_drive_body(PARAMS, state, command))
+    return freeflight.free_flight(PARAMS, state, *_drive_body(PARAMS, state, command))
 
 
 def _rollout(state, command):
@@ -97,7 +97,7 @@ def test_bound_covers_the_flight():
     state = initial_world_state(params, jnp.asarray(s, F32), 200.0)
     command = jnp.full((4, 8), 0.7, F32).at[:, 4:].set(0.0)
     drive, body = _drive_body(params, state, command)
-    bound = np.asarray(world_step.reach_bound_m(params, state, drive, body))
+    bound = np.asarray(freeflight.reach_bound_m(params, state, drive, body))
     new, _ = STEP(params, state, command, key=KEY)
     moved = np.hypot(*(np.asarray(new.sliders.state[:, :2]) - s[:, :2]).T)
     assert np.all(moved <= bound) and np.all(moved > 0.0)
