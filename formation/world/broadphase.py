@@ -88,15 +88,89 @@ def _batch_cond_jvp(true_fn, false_fn, primals, tangents):
 
 def when_any(pred, fn, state, consts):
     """``fn(state, consts)`` if ``pred``, else ``(state, zeros)`` (``fn``'s
-    second output zeroed), one branch per batch under ``vmap``: ``fn`` must
-    leave a member whose ``pred`` is False unchanged, with zeros as its
-    second output."""
-    return batch_cond(pred, fn, functools.partial(_skip, fn), state, consts)
+    second output zeroed): ``fn`` must leave a member whose ``pred`` is False
+    unchanged, with zeros as its second output. Under ``vmap`` nothing runs
+    when no member's predicate holds; when at most
+    :func:`compact_capacity` members' do, ``fn`` runs on those members only
+    (gathered, then scattered back); else on the whole batch. The same
+    result every way (``fn`` is the identity on the others)."""
+    return _when_any(fn, pred, state, consts)
 
 
 def _skip(fn, state, consts):
     extra = jax.eval_shape(fn, state, consts)[1]
     return state, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), extra)
+
+
+#: Smallest batch whose gated work runs on the members that need it only
+#: (:func:`when_any`); below it the gather and scatter cost more than they save.
+COMPACT_MIN_BATCH = 64
+#: Members gathered at most, as a fraction of the batch (:func:`when_any`).
+#: DESIGN: at the bench's crowded 4 x 4 m tables of 4 a pair is within reach
+#: in about 1 % of the tables in a substep; 1/16 leaves room for bursts.
+COMPACT_FRACTION = 1.0 / 16.0
+
+
+def compact_capacity(batch: int) -> int:
+    """How many members :func:`when_any` gathers at most, in a batch of
+    ``batch`` (0: it does not compact)."""
+    return 0 if batch < COMPACT_MIN_BATCH else max(1, int(batch * COMPACT_FRACTION))
+
+
+def _when_any_plain(fn, pred, state, consts):
+    return jax.lax.cond(pred, fn, functools.partial(_skip, fn), state, consts)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _when_any(fn, pred, state, consts):
+    @jax.custom_batching.custom_vmap
+    def gated(pred, state, consts):
+        return _when_any_plain(fn, pred, state, consts)
+
+    @gated.def_vmap
+    def _rule(axis_size, in_batched, pred, state, consts):
+        pred_batched, state_batched, consts_batched = in_batched
+        axes = jax.tree.map(lambda b: 0 if b else None, (state_batched, consts_batched))
+        whole = jax.vmap(fn, in_axes=axes, axis_size=axis_size)
+        skip = functools.partial(_skip, whole)
+        spread = lambda v, b: v if b else jnp.broadcast_to(v, (axis_size, *jnp.shape(v)))  # noqa: E731
+
+        def skipped(s, c):
+            # Every output batched: the unbatched parts of the state broadcast.
+            kept, extra = skip(s, c)
+            return jax.tree.map(spread, kept, state_batched), extra
+
+        branches = [skipped, whole]
+        cap = compact_capacity(axis_size) if pred_batched else 0
+        if not pred_batched:
+            index = pred.astype(jnp.int32)
+        elif cap == 0:
+            index = jnp.any(pred).astype(jnp.int32)
+        else:
+            count = jnp.sum(pred, dtype=jnp.int32)
+            index = jnp.where(count == 0, 0, jnp.where(count <= cap, 2, 1))
+            member = jnp.nonzero(pred, size=cap, fill_value=axis_size)[0]
+
+            def compacted(s, c):
+                # Padding slots read the last member and are dropped on the way back.
+                pick = lambda v, b: v[jnp.minimum(member, axis_size - 1)] if b else v  # noqa: E731
+                sub = jax.vmap(fn, in_axes=axes, axis_size=cap)(
+                    jax.tree.map(pick, s, state_batched), jax.tree.map(pick, c, consts_batched)
+                )
+                base = skipped(s, c)
+                return jax.tree.map(lambda full, part: full.at[member].set(part, mode="drop"), base, sub)
+
+            branches.append(compacted)
+        out = jax.lax.switch(index, branches, state, consts)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return gated(pred, state, consts)
+
+
+@_when_any.defjvp
+def _when_any_jvp(fn, primals, tangents):
+    pred, state, consts = primals
+    return jax.jvp(lambda o, c: _when_any_plain(fn, pred, o, c), (state, consts), tangents[1:])
 
 
 def _shift(v, o, fill):

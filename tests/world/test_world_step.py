@@ -11,6 +11,7 @@ import pytest  # noqa: E402
 
 from formation import slider as slider_mod  # noqa: E402
 from formation.params import default_params  # noqa: E402
+from formation.world import broadphase  # noqa: E402
 from formation.world import (  # noqa: E402
     STANDARD_GRAVITY_M_S2,
     agent_slider_params,
@@ -245,6 +246,36 @@ def test_vmap_over_environments_matches_loop():
         np.testing.assert_array_equal(ev.collided_with[e], ref_ev.collided_with)
     assert bool(ev.collided_with[:, 0, 1].any())
     assert not np.allclose(out.sliders.state[0], out.sliders.state[2])
+
+
+# Enough environments that the contact gate gathers the tables that need it
+# (formation.world.broadphase.when_any); one jitted function for both counts.
+N_GATHERED_ENVS = 2 * broadphase.COMPACT_MIN_BATCH
+STEP_ENVS = jax.jit(jax.vmap(lambda p, s, c, k: step(p, s, c, key=k), in_axes=(None, 0, 0, 0)))
+
+
+@pytest.mark.parametrize("n_colliding", [5, N_GATHERED_ENVS // 2], ids=["gathered", "whole-batch"])
+def test_vmap_over_many_environments_matches_loop(n_colliding):
+    """A large batch whose contact work runs on the colliding tables only (a
+    few: gathered and scattered back) or on the whole batch (many) equals
+    stepping each environment alone."""
+    params = default_world_params(2, F64, thrust_noise_std=0.05)
+    rng = np.random.default_rng(n_colliding)
+    colliding = np.zeros(N_GATHERED_ENVS, bool)
+    colliding[rng.choice(N_GATHERED_ENVS, n_colliding, replace=False)] = True
+    rows = np.zeros((N_GATHERED_ENVS, 2, 6))
+    rows[..., :2] = np.where(colliding[:, None, None], [[1.4, 2.0], [2.0, 2.05]], [[1.0, 1.0], [3.0, 3.0]])
+    rows[..., 3] = np.where(colliding[:, None], [1.0, -1.0], 0.0) * rng.uniform(0.5, 1.0, (N_GATHERED_ENVS, 1))
+    states = jax.vmap(lambda s: initial_world_state(params, s, 200.0))(jnp.asarray(rows))
+    cmd = jnp.asarray(rng.uniform(0, 0.2, (N_GATHERED_ENVS, 2, 8)))
+    keys = jax.random.split(KEY, N_GATHERED_ENVS)
+    out, ev = STEP_ENVS(params, states, cmd, keys)
+    np.testing.assert_array_equal(np.asarray(ev.collided_with[:, 0, 1]), colliding)
+    for e in range(N_GATHERED_ENVS):
+        ref, ref_ev = STEP(params, jax.tree.map(lambda x: x[e], states), cmd[e], key=keys[e])
+        np.testing.assert_allclose(out.sliders.state[e], ref.sliders.state, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(ev.pair_contact_events[e], ref_ev.pair_contact_events)
+        np.testing.assert_allclose(ev.impact_speed_m_s[e], ref_ev.impact_speed_m_s, rtol=1e-12, atol=1e-12)
 
 
 def test_step_motion_forward():
