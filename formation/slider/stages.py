@@ -7,7 +7,8 @@ substeps).
 Promises:
 
 * :func:`drive_of`: what the valve pattern fixes for a whole control step
-  (the full-supply body wrench and thrust of every substep), computed once;
+  (the full-supply body wrench and thrust of every substep), computed once
+  (:func:`drive_weights` per valve, then :func:`drive_sums` per substep);
 * :func:`flight_substep`: the air system (:func:`formation.air.substep`:
   supply factor, draw, lift), RK4 (:func:`formation.dynamics.rk4_inertial`,
   the heading's cos/sin carried, the pose in compensated sums), and a
@@ -135,6 +136,42 @@ def state_of(kin: Kinematics) -> tuple[Float[Array, "*b 6"], Float[Array, "*b 3"
     return state, jnp.stack([kin.x_lo, kin.y_lo, theta_lo], axis=-1)
 
 
+def drive_weights(thrusters, thrust_factor=None):
+    """What each valve adds when open at full supply, per control step.
+
+    Args:
+        thrusters: ``ThrusterParams`` with leaves of batch shape ``B`` (+ ``(N,)``).
+        thrust_factor: optional ``(*B, N)`` multiplicative thrust noise.
+
+    Returns:
+        ``(coef, thrust_per_open_n)``: the ``(*B, 3, N)`` body wrench of each
+        open valve (N, N, N m) and the ``(*B, N)`` thrust it delivers (noise
+        and scale included), N.
+    """
+    per_open = thrusters.max_thrust_n if thrust_factor is None else thrusters.max_thrust_n * thrust_factor
+    coef = actual_wrench_matrix(thrusters) * per_open[..., None, :]  # (*B, 3, N)
+    return coef, per_open * thrusters.thrust_scale
+
+
+def drive_sums(is_open: Float[Array, "s *b n"] | Bool[Array, "s *b n"], coef, thrust_per_open) -> Drive:
+    """The :class:`Drive` of a valve pattern ``(S, *B, N)`` (bool, or open
+    fractions) and :func:`drive_weights`."""
+    open_f = is_open.astype(thrust_per_open.dtype)
+
+    def open_sum(weight):
+        # (S, *B): the weights of the open valves summed valve by valve, as
+        # elementwise products and sums (the same sums as a matrix product, in
+        # the same order; batched over (E, A), XLA CPU lowered the product to
+        # copies of the whole (S, E, A, N) pattern and a library call, about a
+        # third of a world control step; docs/performance.md).
+        total = open_f[..., 0] * weight[..., 0]
+        for k in range(1, open_f.shape[-1]):
+            total = total + open_f[..., k] * weight[..., k]
+        return total
+
+    return Drive(fx=open_sum(coef[..., 0, :]), fy=open_sum(coef[..., 1, :]), tau=open_sum(coef[..., 2, :]), thrust_n=open_sum(thrust_per_open))
+
+
 def drive_of(thrusters, is_open: Float[Array, "s *b n"] | Bool[Array, "s *b n"], thrust_factor=None):
     """What a control step's valve pattern fixes, once for all its substeps.
 
@@ -144,17 +181,12 @@ def drive_of(thrusters, is_open: Float[Array, "s *b n"] | Bool[Array, "s *b n"],
         thrust_factor: optional ``(*B, N)`` multiplicative thrust noise.
 
     Returns:
-        ``(drive, thrust_per_open_n)``: the :class:`Drive` and the ``(*B, N)``
-        thrust each valve delivers when open at full supply (noise and scale
-        included), N.
+        ``(drive, thrust_per_open_n)``: the :class:`Drive` (:func:`drive_sums`)
+        and the ``(*B, N)`` thrust each valve delivers when open at full
+        supply (noise and scale included), N.
     """
-    per_open = thrusters.max_thrust_n if thrust_factor is None else thrusters.max_thrust_n * thrust_factor
-    open_f = is_open.astype(per_open.dtype)
-    coef = actual_wrench_matrix(thrusters) * per_open[..., None, :]  # (*B, 3, N)
-    wrench = jnp.einsum("s...n,...kn->ks...", open_f, coef)  # (3, S, *B)
-    thrust_per_open = per_open * thrusters.thrust_scale
-    thrust = jnp.einsum("s...n,...n->s...", open_f, thrust_per_open)
-    return Drive(fx=wrench[0], fy=wrench[1], tau=wrench[2], thrust_n=thrust), thrust_per_open
+    coef, thrust_per_open = drive_weights(thrusters, thrust_factor)
+    return drive_sums(is_open, coef, thrust_per_open), thrust_per_open
 
 
 def body_of(params: SliderParams, accel_inertial_m_s2=None) -> Body:

@@ -30,33 +30,45 @@ FREE_FLIGHT_SLACK = 1e-3
 FREE_FLIGHT_SLACK_M = 1e-4
 
 
-def reach_bound_m(params: WorldParams, state: WorldState, drive, body) -> jnp.ndarray:
+def force_bound_n(is_open, coef) -> jnp.ndarray:
+    """``(A,)`` bound on each slider's full-supply body force over a control
+    step, N: ``|F_s| = |sum_n open_sn c_n| <= sum_n (max_s open_sn) |c_n|``
+    for the valve pattern ``is_open`` ``(S, A, N)`` and the valves' body
+    wrenches ``coef`` ``(A, 3, N)`` (``formation.slider.drive_weights``).
+    Looser than the largest substep's force when valves open at different
+    substeps, and needs no per-substep sums."""
+    ever = jnp.max(is_open.astype(coef.dtype), axis=0)  # (A, N)
+    return jnp.sum(ever * jnp.sqrt(coef[:, 0] * coef[:, 0] + coef[:, 1] * coef[:, 1]), axis=-1)
+
+
+def reach_bound_m(params: WorldParams, state: WorldState, force_n, body) -> jnp.ndarray:
     """``(A,)`` bound on how far each slider's centre moves in one control step, m.
 
     RK4 changes a velocity by ``dt`` times a weighted mean of its four stage
-    accelerations, each at most ``a_max = max_s |F_s| / m + |g|`` (the
-    step's largest full-supply body force, ``supply <= 1``, and the tilt),
-    and moves the centre by ``dt`` times a weighted mean of stage velocities;
-    summed over the ``S`` substeps of ``T = S dt`` the displacement is at
-    most ``|v0| T + a_max T^2 / 2``, which the contacts, edges and a grounded
-    slider's stop only ever reduce when they do not act. With
-    :data:`FREE_FLIGHT_SLACK` and :data:`FREE_FLIGHT_SLACK_M` on top.
+    accelerations, each at most ``a_max = F / m + |g|`` (``force_n`` = ``F``,
+    a bound on the step's full-supply body forces, :func:`force_bound_n`;
+    ``supply <= 1``; and the tilt), and moves the centre by ``dt`` times a
+    weighted mean of stage velocities; summed over the ``S`` substeps of
+    ``T = S dt`` the displacement is at most ``|v0| T + a_max T^2 / 2``,
+    which the contacts, edges and a grounded slider's stop only ever reduce
+    when they do not act. With :data:`FREE_FLIGHT_SLACK` and
+    :data:`FREE_FLIGHT_SLACK_M` on top.
     """
     timing = params.slider.timing
     t = timing.substeps_per_control * timing.substep_dt_s
     s6 = state.sliders.state
     speed = jnp.sqrt(s6[:, 3] * s6[:, 3] + s6[:, 4] * s6[:, 4])  # body or inertial: one norm
-    force = jnp.max(jnp.sqrt(drive.fx * drive.fx + drive.fy * drive.fy), axis=0)
-    accel = force * body.inv_mass + jnp.sqrt(body.gx * body.gx + body.gy * body.gy)
+    accel = force_n * body.inv_mass + jnp.sqrt(body.gx * body.gx + body.gy * body.gy)
     return (speed * t + 0.5 * accel * (t * t)) * (1.0 + FREE_FLIGHT_SLACK) + FREE_FLIGHT_SLACK_M
 
 
-def free_flight(params: WorldParams, state: WorldState, drive, body) -> jnp.ndarray:
+def free_flight(params: WorldParams, state: WorldState, force_n, body) -> jnp.ndarray:
     """Whether one control step from ``state`` certainly needs no contact,
     edge or weld work (scalar bool, one environment).
 
     True when no slider is latched, touching another or an edge, and, with
-    each slider's displacement bounded by :func:`reach_bound_m`, no active
+    each slider's displacement bounded by :func:`reach_bound_m` (``force_n``:
+    :func:`force_bound_n`), no active
     pair can come within the contact gate's reach (the radii plus
     ``REACH_MARGIN``) and no active slider's rim (bumper; centre for drop
     edges) can reach an edge. Then every substep's contact gate is closed and
@@ -68,7 +80,7 @@ def free_flight(params: WorldParams, state: WorldState, drive, body) -> jnp.ndar
     active = ~state.lost
     s6 = state.sliders.state
     x, y = s6[:, 0], s6[:, 1]
-    d = reach_bound_m(params, state, drive, body)
+    d = reach_bound_m(params, state, force_n, body)
     size = params.table.size_m
     rim = radius if params.edge_mode == "bumper" else jnp.zeros_like(radius)
     room = jnp.minimum(jnp.minimum(x - rim, size[0] - rim - x), jnp.minimum(y - rim, size[1] - rim - y))

@@ -53,7 +53,7 @@ from formation.world.contact import (
     separation_m,
     touches,
 )
-from formation.world.freeflight import free_flight
+from formation.world.freeflight import force_bound_n, free_flight
 from formation.world.params import WorldParams, check_agent_axis, tilt_accel_m_s2
 from formation.world.state import StepEvents, SubstepTrace, WorldState
 
@@ -180,8 +180,9 @@ def _interactions(params: WorldParams, kin, grounded, carry: WorldCarry, group):
 
 def _full_substeps(operand, consts):
     """The substep loop with contacts, edges and latches (``lax.scan``)."""
-    init, drive = operand
-    params, body, group, latch_root, latch_offset = consts
+    init, is_open = operand
+    params, body, group, latch_root, latch_offset, coef, thrust_per_open = consts
+    drive = slider_model.drive_sums(is_open, coef, thrust_per_open)
     sp = params.slider
     a = params.n_agents
 
@@ -211,8 +212,9 @@ def _free_substeps(operand, consts):
     """The substep loop of a control step that :func:`free_flight` clears:
     the sliders' own physics, and (below ``SWEEP_MIN_AGENTS``) each pair's
     closest approach as the full loop's contact gate records it."""
-    init, drive = operand
-    params, body, group, _, _ = consts
+    init, is_open = operand
+    params, body, group, _, _, coef, thrust_per_open = consts
+    drive = slider_model.drive_sums(is_open, coef, thrust_per_open)
     sp = params.slider
     a = params.n_agents
     track = 1 < a < broadphase.SWEEP_MIN_AGENTS
@@ -284,7 +286,7 @@ def step(
     # Constant over the control step: per-firing noise, and from it the
     # full-supply wrench and thrust of each substep; the rigid body and tilt.
     noise = jnp.maximum(1.0 + params.disturbance.thrust_noise_std * jax.random.normal(key, (a, n), dtype), 0.0)
-    drive, thrust_per_open = slider_model.drive_of(th, is_open, noise)
+    coef, thrust_per_open = slider_model.drive_weights(th, noise)
     accel = tilt_accel_m_s2(params.table)
     body = slider_model.body_of(sp, jnp.broadcast_to(accel, (a, 2)))
 
@@ -312,9 +314,12 @@ def step(
     # substeps run without the contact, edge and weld work, which would all
     # be exact no-ops (one branch per batch under vmap: the full loop runs if
     # any environment needs it).
-    consts = (params, body, group, state.latch_root, state.latch_offset)
-    needs = ~free_flight(params, state, drive, body)
-    carry, ys = broadphase.batch_cond(needs, _full_substeps, _free_substeps, (init, drive), consts)
+    # The per-substep drive is summed inside the branch (_drive): its
+    # weights reach it as operands, computed once (else XLA CPU fuses the
+    # noise's normal deviates into each of the S x N terms).
+    consts = (params, body, group, state.latch_root, state.latch_offset, coef, thrust_per_open)
+    needs = ~free_flight(params, state, force_bound_n(is_open, coef), body)
+    carry, ys = broadphase.batch_cond(needs, _full_substeps, _free_substeps, (init, is_open), consts)
     new6, residual = slider_model.state_of(carry.flight.kin)
     # Sliders lost before this step keep their state bit for bit.
     was_lost = state.lost[:, None]
@@ -377,7 +382,7 @@ def step(
         saturated=jnp.zeros((a,), bool),
         air_used_kg=carry.used_kg,
         valve_open_fraction=jnp.sum(valve_open, axis=0, dtype=dtype) / s_count,
-        thrust_mean_n=thrust_per_open * jnp.einsum("san,sa->an", open_f, ys["supply"]) / s_count,
+        thrust_mean_n=thrust_per_open * jnp.sum(open_f * ys["supply"][..., None], axis=0) / s_count,
         trace=trace,
     )
     return new_state, events

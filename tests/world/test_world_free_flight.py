@@ -30,10 +30,12 @@ def rows(xy, v=(0.0, 0.0)):
 
 
 def _drive_body(params, state, command):
+    """The force bound and the body of a noise-free step of ``command``."""
     th = params.slider.thrusters
     from_pattern = world_step.pwm.control_pattern(command, th.max_thrust_n, params.slider.timing)
-    drive, _ = slider_mod.drive_of(th, from_pattern)
-    return drive, slider_mod.body_of(params.slider, jnp.zeros((params.n_agents, 2), F32))
+    coef, _ = slider_mod.drive_weights(th)
+    force = freeflight.force_bound_n(from_pattern, coef)
+    return force, slider_mod.body_of(params.slider, jnp.zeros((params.n_agents, 2), F32))
 
 
 @jax.jit
@@ -96,8 +98,8 @@ def test_bound_covers_the_flight():
     s[:, 3:6] = [[0.5, 0.0, 0.0], [0.0, -0.3, 1.0], [0.2, 0.2, -2.0], [0.0, 0.0, 0.0]]
     state = initial_world_state(params, jnp.asarray(s, F32), 200.0)
     command = jnp.full((4, 8), 0.7, F32).at[:, 4:].set(0.0)
-    drive, body = _drive_body(params, state, command)
-    bound = np.asarray(freeflight.reach_bound_m(params, state, drive, body))
+    force, body = _drive_body(params, state, command)
+    bound = np.asarray(freeflight.reach_bound_m(params, state, force, body))
     new, _ = STEP(params, state, command, key=KEY)
     moved = np.hypot(*(np.asarray(new.sliders.state[:, :2]) - s[:, :2]).T)
     assert np.all(moved <= bound) and np.all(moved > 0.0)
