@@ -32,8 +32,6 @@ Promises:
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 from jaxtyping import PRNGKeyArray
@@ -41,199 +39,13 @@ from jaxtyping import PRNGKeyArray
 from formation import pwm
 from formation import slider as slider_model
 from formation.allocation import allocate
-from formation.pytree import pytree_dataclass
 from formation.shapes import AgentInts, Magnitudes, Wrench
 from formation.thrusters import directed_motion_command
-from formation.world import broadphase, latch
-from formation.world.contact import (
-    bumper_edges_xy,
-    drop_edges_xy,
-    edge_touches,
-    pair_dist2,
-    separation_m,
-    touches,
-)
+from formation.world import broadphase, latch, substeps
+from formation.world.contact import separation_m
 from formation.world.freeflight import force_bound_n, free_flight
 from formation.world.params import WorldParams, check_agent_axis, tilt_accel_m_s2
 from formation.world.state import StepEvents, SubstepTrace, WorldState
-
-
-@pytree_dataclass
-class WorldCarry:
-    """What one substep of the world hands the next (one environment).
-
-    Attributes:
-        flight: :class:`formation.slider.FlightCarry` of the ``A`` sliders.
-        lost: ``(A,)`` bool.
-        contact: ``(A, A)`` bool, pairs that exchanged an impulse so far this step.
-        n_contact: ``(A,)`` int32 contact impulses so far this step.
-        touching: ``(A, A)`` bool, touching at the end of the substep.
-        pair_events: ``(A, A)`` int32, touches begun so far this step.
-        impact: ``(A, A)`` largest approach speed of a touch begun this step, m/s.
-        min_dist2: ``(A, A)`` smallest squared centre distance this step, m^2
-            (tables below ``SWEEP_MIN_AGENTS``; ``inf`` above, see :func:`step`).
-        edge: ``(A,)`` bool, bounced off an edge so far this step.
-        n_edge: ``(A,)`` int32 edge impulses so far this step.
-        edge_touching: ``(A,)`` bool, touching an edge at the end of the substep.
-        n_edge_events: ``(A,)`` int32 edge touches begun so far this step.
-        used_kg: ``(A,)`` air drawn so far this step, kg.
-    """
-
-    flight: slider_model.FlightCarry
-    lost: jnp.ndarray
-    contact: jnp.ndarray
-    n_contact: jnp.ndarray
-    touching: jnp.ndarray
-    pair_events: jnp.ndarray
-    impact: jnp.ndarray
-    min_dist2: jnp.ndarray
-    edge: jnp.ndarray
-    n_edge: jnp.ndarray
-    edge_touching: jnp.ndarray
-    n_edge_events: jnp.ndarray
-    used_kg: jnp.ndarray
-
-
-def _contact_branch(n_passes, state, consts):
-    """The contact work of a substep: touches (events and approach speeds, on
-    the state before the impulses), then the impulses. ``state`` is ``(x, y,
-    vx, vy, contact, n_contact, touching, pair_events, impact)``; it runs only
-    when some pair is within reach or touching, so a skipped substep leaves
-    ``touching`` all False, as it was."""
-    x, y, vx, vy, contact, n_contact, touching, pair_events, impact = state
-    radius, _, _, active, group = consts
-    pair_ok = active[:, None] & active[None, :] & (group[:, None] != group[None, :])
-    touching, began, approach = touches(x, y, vx, vy, radius, pair_ok, touching)
-    pair_events = pair_events + began.astype(jnp.int32)
-    impact = jnp.where(began, jnp.maximum(impact, approach), impact)
-    xy, hit = broadphase.contacts(n_passes, (x, y, vx, vy), consts)
-    contact, n_contact = contact | hit, n_contact + jnp.sum(hit, axis=1, dtype=jnp.int32)
-    return (*xy, contact, n_contact, touching, pair_events, impact), jnp.zeros((), bool)
-
-
-def _weld_branch(kin, consts):
-    return latch.weld(kin, *consts), jnp.zeros((), bool)
-
-
-def _interactions(params: WorldParams, kin, grounded, carry: WorldCarry, group):
-    """Contacts (and their events), then edges, on the inertial positions and
-    velocities of ``kin``.
-
-    Returns ``(kin, lost, carry)``: the carry's contact and edge records
-    updated (not its flight, lost or air).
-    """
-    a = params.n_agents
-    radius = params.slider.platform.radius_m
-    lost = carry.lost
-    active = ~lost
-    x, y, vx, vy = kin.x, kin.y, kin.vx, kin.vy
-    contact, n_contact, touching, pair_events, impact = carry.contact, carry.n_contact, carry.touching, carry.pair_events, carry.impact
-    min_dist2 = carry.min_dist2
-    if a > 1:
-        w = jnp.where(grounded, 0.0, 1.0 / params.slider.platform.mass_kg)
-        consts = (radius, w, params.contact_restitution, active, group)
-        # The contact work (and the (A, A) bookkeeping) only when some pair
-        # is within reach or still touching: exactly a no-op otherwise; under
-        # vmap it runs for the batch if any environment needs it. Latched
-        # pairs (one group) are neither.
-        near, dist2 = broadphase.within_reach_dist2(x, y, radius, active, group)
-        if dist2 is not None:
-            # The gate's distances give the closest approach for free.
-            both = active[:, None] & active[None, :] & (group[:, None] != group[None, :])
-            min_dist2 = jnp.where(both, jnp.minimum(min_dist2, dist2), min_dist2)
-        branch = functools.partial(_contact_branch, params.contact_passes)
-        state = (x, y, vx, vy, contact, n_contact, touching, pair_events, impact)
-        state, _ = broadphase.when_any(near | jnp.any(touching), branch, state, consts)
-        x, y, vx, vy, contact, n_contact, touching, pair_events, impact = state
-    # Edges last: whatever RK4 and the contact corrections did, every disc
-    # ends the substep inside the table (bumper) or is lost (drop).
-    size = params.table.size_m
-    x_in, y_in = x, y
-    if params.edge_mode == "bumper":
-        edge_touching, edge_began = edge_touches(x, y, radius, size, active, carry.edge_touching)
-        x, y, vx, vy, hit_edge = bumper_edges_xy(x, y, vx, vy, radius, size, params.table.edge_restitution, active)
-        lost_after = lost
-    else:
-        x, y, vx, vy, hit_edge = drop_edges_xy(x, y, vx, vy, size, active)
-        edge_touching, edge_began = hit_edge, hit_edge  # lost at once: one event
-        lost_after = lost | hit_edge
-    # A clamped coordinate is exactly the edge: its compensation is cleared.
-    kin = kin.replace(
-        x=x, y=y, vx=vx, vy=vy,
-        x_lo=jnp.where(x == x_in, kin.x_lo, 0.0),
-        y_lo=jnp.where(y == y_in, kin.y_lo, 0.0),
-    )  # fmt: skip
-    carry = carry.replace(
-        contact=contact,
-        n_contact=n_contact,
-        touching=touching,
-        pair_events=pair_events,
-        impact=impact,
-        min_dist2=min_dist2,
-        edge=carry.edge | hit_edge,
-        n_edge=carry.n_edge + hit_edge.astype(jnp.int32),
-        edge_touching=edge_touching,
-        n_edge_events=carry.n_edge_events + edge_began.astype(jnp.int32),
-    )
-    return kin, lost_after, carry
-
-
-def _full_substeps(operand, consts):
-    """The substep loop with contacts, edges and latches (``lax.scan``)."""
-    init, is_open = operand
-    params, body, group, latch_root, latch_offset, coef, thrust_per_open = consts
-    drive = slider_model.drive_sums(is_open, coef, thrust_per_open)
-    sp = params.slider
-    a = params.n_agents
-
-    def one(carry: WorldCarry, xs):
-        alive = ~carry.lost  # at the substep's start
-        flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=~carry.lost)
-        if a > 1:
-            # The weld (docking latches), right after the flight substep; only
-            # when some slider is latched (under vmap: some environment's).
-            weld_consts = (
-                latch_root, latch_offset, sp.platform.mass_kg, sp.platform.inertia_kg_m2,
-                flight.grounded, ~carry.lost,
-            )  # fmt: skip
-            kin, _ = broadphase.when_any(jnp.any(latch_root >= 0), _weld_branch, flight.kin, weld_consts)
-            flight = flight.replace(kin=kin)
-        kin, lost, carry = _interactions(params, flight.kin, flight.grounded, carry, group)
-        carry = carry.replace(flight=flight.replace(kin=kin), lost=lost, used_kg=carry.used_kg + used)
-        ys = {"supply": supply, "alive": alive}
-        if params.trace_substeps:
-            ys["state"] = slider_model.state_of(kin)[0]
-        return carry, ys
-
-    return jax.lax.scan(one, init, drive)
-
-
-def _free_substeps(operand, consts):
-    """The substep loop of a control step that :func:`free_flight` clears:
-    the sliders' own physics, and (below ``SWEEP_MIN_AGENTS``) each pair's
-    closest approach as the full loop's contact gate records it."""
-    init, is_open = operand
-    params, body, group, _, _, coef, thrust_per_open = consts
-    drive = slider_model.drive_sums(is_open, coef, thrust_per_open)
-    sp = params.slider
-    a = params.n_agents
-    track = 1 < a < broadphase.SWEEP_MIN_AGENTS
-    active = ~init.lost  # no slider is lost in a free step
-    both = active[:, None] & active[None, :] & (group[:, None] != group[None, :])
-
-    def one(carry: WorldCarry, xs):
-        flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=active)
-        carry = carry.replace(flight=flight, used_kg=carry.used_kg + used)
-        if track:
-            # As the full loop's contact gate records it (the same expression).
-            dist2 = pair_dist2(flight.kin.x, flight.kin.y)
-            carry = carry.replace(min_dist2=jnp.where(both, jnp.minimum(carry.min_dist2, dist2), carry.min_dist2))
-        ys = {"supply": supply, "alive": active}
-        if params.trace_substeps:
-            ys["state"] = slider_model.state_of(flight.kin)[0]
-        return carry, ys
-
-    return jax.lax.scan(one, init, drive)
 
 
 def step(
@@ -292,7 +104,7 @@ def step(
 
     group = latch.group_of(state.latch_root)
     sliders = state.sliders
-    init = WorldCarry(
+    init = substeps.WorldCarry(
         flight=slider_model.FlightCarry(
             kin=slider_model.kinematics_of(sliders.state, sliders.pose_residual), air=sliders.air, grounded=sliders.grounded
         ),
@@ -319,7 +131,7 @@ def step(
     # noise's normal deviates into each of the S x N terms).
     consts = (params, body, group, state.latch_root, state.latch_offset, coef, thrust_per_open)
     needs = ~free_flight(params, state, force_bound_n(is_open, coef), body)
-    carry, ys = broadphase.batch_cond(needs, _full_substeps, _free_substeps, (init, is_open), consts)
+    carry, ys = broadphase.batch_cond(needs, substeps.full_substeps, substeps.free_substeps, (init, is_open), consts)
     new6, residual = slider_model.state_of(carry.flight.kin)
     # Sliders lost before this step keep their state bit for bit.
     was_lost = state.lost[:, None]
