@@ -72,7 +72,11 @@ def wrench_magnitudes(thrusters, actions) -> tuple[jnp.ndarray, jnp.ndarray]:
     dtype = thrusters.max_thrust_n.dtype
     a = thrusters.max_thrust_n.shape[0]
     act = jnp.clip(jnp.asarray(actions, dtype).reshape(a, 3), -1.0, 1.0)
-    result = jax.vmap(allocate)(thrusters, act * wrench_reach(thrusters))
+    # The solver is batched itself (over the leading axes): called on the agents'
+    # batch, not ``vmap``-ed, it is traced once as written, without a batching
+    # pass over its jaxpr (0.3 s less CPU to trace the adapter's step warm;
+    # docs/performance.md, "Compile time").
+    result = allocate(thrusters, act * wrench_reach(thrusters))
     return result.thrust_n, jnp.broadcast_to(jnp.asarray(result.saturated, bool), (a,))
 
 
