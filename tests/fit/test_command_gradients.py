@@ -6,6 +6,8 @@ The policy's thrusts stay strictly inside ``(0, T_max)`` (a sigmoid), so the
 duty's clip never switches: the active set does not change.
 """
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -17,12 +19,22 @@ from formation.world import default_world_params, initial_world_state, step
 GRAD_RTOL = 1e-5  # issue 16: relative, where the active set does not change
 FD_STEP = 1e-5  # on parameters of order 0.1 .. 1
 N_STEPS = 4
-TARGET = jnp.array([2.3, 1.8, 0.2])
+TARGET = np.array([2.3, 1.8, 0.2])
 
-PARAMS = default_world_params(1, jnp.float64, slider=default_params(jnp.float64, timing=Timing(actuation="average")), thrust_noise_std=0.0)
-STATE0 = initial_world_state(PARAMS, jnp.array([[2.0, 2.0, 0.0, 0.02, 0.0, 0.0]]), 200.0)
 RNG = np.random.default_rng(7)
-POLICY0 = {"w": jnp.asarray(0.3 * RNG.standard_normal((8, 6))), "b": jnp.asarray(0.2 * RNG.standard_normal(8))}
+#: Policy parameters to differentiate at (NumPy: nothing runs on JAX at collection).
+POLICY0 = {"w": 0.3 * RNG.standard_normal((8, 6)), "b": 0.2 * RNG.standard_normal(8)}
+
+
+@functools.cache
+def world0():
+    """One slider's world and its start, built on first use, not at collection
+    (every xdist worker collects every file, and these eager ops compiled 57
+    small programs in each: docs/performance.md, "The test suite"). Concrete
+    even when first asked for inside a trace (cached, so never a tracer)."""
+    with jax.ensure_compile_time_eval():
+        params = default_world_params(1, jnp.float64, slider=default_params(jnp.float64, timing=Timing(actuation="average")), thrust_noise_std=0.0)
+        return params, initial_world_state(params, jnp.array([[2.0, 2.0, 0.0, 0.02, 0.0, 0.0]]), 200.0)
 
 
 def policy(theta, state):
@@ -32,22 +44,26 @@ def policy(theta, state):
 
 
 def closed_loop_loss(theta):
+    params, state0 = world0()
+
     def body(ws, _):
         m = policy(theta, ws.sliders.state[0])
-        ws, _ = step(PARAMS, ws, m[None], key=jax.random.PRNGKey(0))
+        ws, _ = step(params, ws, m[None], key=jax.random.PRNGKey(0))
         return ws, None
 
-    ws, _ = jax.lax.scan(body, STATE0, None, length=N_STEPS)
+    ws, _ = jax.lax.scan(body, state0, None, length=N_STEPS)
     s = ws.sliders.state[0]
     return jnp.sum((s[:3] - TARGET) ** 2) + jnp.sum(s[3:] ** 2)
 
 
 def open_loop_loss(commands):
+    params, state0 = world0()
+
     def body(ws, m):
-        ws, _ = step(PARAMS, ws, m[None], key=jax.random.PRNGKey(0))
+        ws, _ = step(params, ws, m[None], key=jax.random.PRNGKey(0))
         return ws, None
 
-    ws, _ = jax.lax.scan(body, STATE0, commands)
+    ws, _ = jax.lax.scan(body, state0, commands)
     return jnp.sum((ws.sliders.state[0, :3] - TARGET) ** 2)
 
 
