@@ -297,16 +297,24 @@ def dual_newton(a, b, lo, hi, lam0, *, rho: float, iterations: int, first: int, 
             for k in range(n):
                 moved = moved | (jnp.abs(x[k] - x_prev[k]) > settle_tol)
             used = jnp.where(moved, i, used)  # x_i differs from x_(i-1): step i-1 counted
-        gp = gradient(x, lam, centre)
         lo_k, hi_k = rows(lo), rows(hi)
+        # Materialized once per step: the thrusts x, the Newton matrix's D_k, and the
+        # assembled H and gradient are divided by ``unit``, a runtime 1 that XLA
+        # cannot fold (x / 1 is exact, its derivative 1). A division is what XLA:CPU
+        # keeps in memory instead of copying its cheap producers into every consumer;
+        # without it each of the fusions that solve for d (and refine) recomputed
+        # the whole assembly (measured: 6-12 % of the run time, issue 15, third round).
+        unit = jnp.sign(jnp.abs(lo_k[0]) + 1)
+        x = [xk / unit for xk in x]
+        gp = gradient(x, lam, centre)
         h = [jnp.zeros(batch, dtype) + (inv_rho if m in (0, 3, 5) else 0) for m in range(6)]
         for k in range(n):
             # D_k = d clip / dz: 1 inside, 1/2 on a bound (see above), 0 outside
             free = (z[k] > lo_k[k]) & (z[k] < hi_k[k])
             tie = (z[k] == lo_k[k]) | (z[k] == hi_k[k])
-            dk = jnp.where(free, one, jnp.where(tie, half, zero))
+            dk = jnp.where(free, one, jnp.where(tie, half, zero)) / unit
             h = [h[m] + dk * grams[k][m] for m in range(6)]
-        d = adjugate_solve3(tuple(h), tuple(gp))
+        d = adjugate_solve3(tuple(hm / unit for hm in h), tuple(g / unit for g in gp))
         # Line search in units of |d|: |d|^2 underflows float32 for tiny demands.
         size = safe_norm3(d)
         # A step below the dtype's smallest normal number counts as none: 1 / size
