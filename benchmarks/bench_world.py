@@ -192,19 +192,25 @@ def kernel_rate(kernel, n, n_steps, repeats) -> float:
     return n * n_steps * SUBSTEPS / t
 
 
-def vmas_rate(n_envs: int, n_agents: int, n_steps: int) -> float:
-    """Agent-steps per second of VMAS navigation (torch, CPU)."""
+def vmas_rate(n_envs: int, n_agents: int, n_steps: int, repeats: int = 1) -> float:
+    """Agent-steps per second of VMAS navigation (torch, CPU): best of
+    ``repeats`` runs of ``n_steps`` after three warm-up steps, as the world's
+    best of ``--repeats``."""
     import torch
     import vmas
 
     env = vmas.make_env("navigation", num_envs=n_envs, device="cpu", n_agents=n_agents, continuous_actions=True)
     env.reset()
     actions = [torch.zeros((n_envs, 2)) for _ in range(n_agents)]
-    env.step(actions)
-    t0 = time.perf_counter()
-    for _ in range(n_steps):
+    for _ in range(3):
         env.step(actions)
-    return n_envs * n_agents * n_steps / (time.perf_counter() - t0)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            env.step(actions)
+        best = min(best, time.perf_counter() - t0)
+    return n_envs * n_agents * n_steps / best
 
 
 def _steps(n_sliders: int, requested: int | None) -> int:
@@ -237,7 +243,7 @@ def main() -> None:
         kb = kernel_rate(kernel_b, e * a, steps, args.repeats)
         row = f"| {e} x {a} | {w:.3g} | {ka:.3g} | {kb:.3g} | {w / ka:.2f} | **{w / kb:.3f}** |"
         if have_vmas:
-            v = vmas_rate(e, a, 20)
+            v = vmas_rate(e, a, 20, args.repeats)
             row += f" {v:.3g} | {w / v:.1f}x |"
         print(row, flush=True)
     if args.scaling:
