@@ -67,3 +67,18 @@ def quiet_events(world_state, **changes):
     grounded, lost = world_state.sliders.grounded, world_state.lost
     flags = {"grounded": grounded, "newly_grounded": grounded, "lost": lost, "newly_lost": lost}
     return quiet(a, **{**flags, **changes})
+
+
+def count_step_traces(monkeypatch) -> list:
+    """Patch ``FormationEnv.step_command`` so that each run of its Python body
+    appends to the returned list: inside ``jax.jit`` that is once per trace,
+    not per call (a kernel cached before the patch must be rebuilt by the test)."""
+    traces: list = []
+    step_command = FormationEnv.step_command
+
+    def counted(self, *args, **kwargs):
+        traces.append(1)  # runs at trace time only (inside jax.jit)
+        return step_command(self, *args, **kwargs)
+
+    monkeypatch.setattr(FormationEnv, "step_command", counted)
+    return traces

@@ -17,7 +17,7 @@ import pytest
 from formation.env import AutoReset, EnvParams, FormationEnv, make_config
 from formation.env import parallel
 from formation.env.params import default_params
-from env_case import SMALL, fresh
+from env_case import SMALL, count_step_traces, fresh
 
 #: Steps of the swept episode (enough for the reward and the noise to act).
 STEPS = 6
@@ -127,14 +127,7 @@ def test_adapter_params_act_without_a_new_trace(monkeypatch):
     """Params given to the constructor or to ``reset(options=...)`` change the
     reward (a dearer gram of air) or the start (no dispersion) through the one
     traced kernel: the step's Python body is traced once (counted in it)."""
-    traces = []
-    step_command = FormationEnv.step_command
-
-    def counted(self, *args, **kwargs):
-        traces.append(1)  # runs at trace time only (inside jax.jit)
-        return step_command(self, *args, **kwargs)
-
-    monkeypatch.setattr(FormationEnv, "step_command", counted)
+    traces = count_step_traces(monkeypatch)
     # Fresh kernels for this test (the session's cached ones were traced before the patch).
     monkeypatch.setattr(parallel, "kernels", functools.lru_cache()(parallel.kernels.__wrapped__))
     env = fresh(SMALL)

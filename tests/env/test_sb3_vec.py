@@ -18,9 +18,8 @@ pytest.importorskip("stable_baselines3", reason="needs stable-baselines3 (the rl
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.vec_env import VecCheckNan, VecEnv, VecMonitor  # noqa: E402
 
-from env_case import MULTI  # noqa: E402
+from env_case import MULTI, count_step_traces  # noqa: E402
 from formation.env import sb3_vec  # noqa: E402
-from formation.env.functional import FormationEnv  # noqa: E402
 from formation.env.sb3_vec import FormationVecEnv  # noqa: E402
 
 #: A short episode, so the tests cross episode ends.
@@ -95,14 +94,7 @@ def test_params_act_without_a_new_trace(monkeypatch):
     """A dearer gram of air (for every environment, then for one) lowers the
     rewards and changes nothing else; no dispersion changes the start; the
     step's Python body is traced once for all of them (counted in it)."""
-    traces = []
-    step_command = FormationEnv.step_command
-
-    def counted(self, *args, **kwargs):
-        traces.append(1)  # runs at trace time only (inside jax.jit)
-        return step_command(self, *args, **kwargs)
-
-    monkeypatch.setattr(FormationEnv, "step_command", counted)
+    traces = count_step_traces(monkeypatch)
     # Fresh kernels for this test (the module's cached ones were traced before the patch).
     monkeypatch.setattr(sb3_vec, "vec_kernels", functools.lru_cache()(sb3_vec.vec_kernels.__wrapped__))
     vec = FormationVecEnv(MULTI, N_ENVS, action_mode="motion", max_steps=MAX_STEPS, resample_every=3)
