@@ -39,7 +39,6 @@ from __future__ import annotations
 import dataclasses
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -59,7 +58,7 @@ from formation.env.kernels import (
     unflatten_outputs,
 )
 from formation.env.live import log_live
-from formation.env.params import EnvParams
+from formation.env.params import EnvParams, as_params
 from formation.thrusters import motion_masks
 
 __all__ = ["AGENT_INFO", "COMMON_INFO", "FormationParallelEnv", "kernels", "parallel_env", "state_kernel", "unflatten_outputs"]
@@ -169,19 +168,9 @@ class FormationParallelEnv(ParallelEnv):
     def _check_params(self, params) -> EnvParams:
         """``params`` (``None``, a dict of changes or an ``EnvParams``) as the
         kernels' ``EnvParams``: the default's structure, its dtype, every leaf
-        a scalar (so a new value never changes the traced signature)."""
-        base = self._core.default_params()
-        if params is None:
-            return base
-        if isinstance(params, dict):
-            return self._core.default_params(**params)
-        if not isinstance(params, EnvParams):
-            raise TypeError(f"params must be None, a dict of changes or an EnvParams, got {type(params).__name__}")
-        dtype = self.fenv.dtype
-        for path, leaf in jax.tree_util.tree_leaves_with_path(params):
-            if np.shape(leaf) != ():
-                raise ValueError(f"params{jax.tree_util.keystr(path)} must be a scalar (one environment), got shape {np.shape(leaf)}")
-        return jax.tree.map(lambda x: jnp.asarray(x, dtype), params)
+        a scalar (so a new value never changes the traced signature;
+        :func:`formation.env.params.as_params`)."""
+        return as_params(self._core.config, params)
 
     # --- spaces ---------------------------------------------------------------
     def _make_action_space(self):
