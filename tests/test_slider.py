@@ -113,9 +113,12 @@ def test_average_actuation_delivers_the_command_and_is_differentiable(p64):
     def final(c):
         return jnp.sum(control_step(p, s, c)[0].state * jnp.array([1.0, -2.0, 0.5, 3.0, 1.0, 2.0]))
 
-    grad = jax.grad(final)(cmd)
+    grad = jax.jit(jax.grad(final))(cmd)
     assert np.all(np.isfinite(grad)) and np.any(np.abs(grad) > 0)
-    eye = np.eye(8)
-    fd = np.array([(final(cmd + FD_STEP_N * eye[k]) - final(cmd - FD_STEP_N * eye[k])) / (2 * FD_STEP_N) for k in range(8)])
+    # Every central difference in one compiled call (calling `final` eagerly
+    # traced and compiled the substep loop again for each of the 16 points).
+    steps = FD_STEP_N * jnp.eye(8)
+    values = jax.jit(jax.vmap(final))(jnp.concatenate([cmd + steps, cmd - steps]))
+    fd = np.asarray((values[:8] - values[8:]) / (2 * FD_STEP_N))
     # The unused thruster (command 0) sits on the clip's edge: compare the others.
     np.testing.assert_allclose(np.asarray(grad)[cmd > 0], fd[np.asarray(cmd) > 0], rtol=GRAD_RTOL)

@@ -11,6 +11,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from jax.flatten_util import ravel_pytree
 
 from formation.params import Timing, default_params
@@ -78,6 +79,9 @@ def _fd_check(loss, x0):
     assert err < GRAD_RTOL, f"relative error {err:.2e}"
 
 
+# Slow tier: a closed-loop gradient through the world (one of the quick tier's
+# largest compiles); the open-loop command gradient below stays quick.
+@pytest.mark.slow
 def test_policy_parameter_gradient_matches_finite_differences():
     _fd_check(closed_loop_loss, POLICY0)
 

@@ -84,6 +84,9 @@ def test_noisy_recovery_within_3_percent_and_covered(noisy_log):
         assert np.all(np.abs(z) < COVER_SIGMAS), (n, z)
 
 
+# Slow tier (with the air fit below): more fits of the same log; the noise-free
+# and noisy recoveries and the CLI fit stay in the quick tier.
+@pytest.mark.slow
 def test_mass_and_inertia_with_calibrated_thrusters(noisy_log):
     # Thrust scales known (a thrust stand): mass and inertia from the log alone.
     start = TRUTH.replace(platform=BASE.platform)
@@ -93,6 +96,7 @@ def test_mass_and_inertia_with_calibrated_thrusters(noisy_log):
         assert abs(float(z)) < COVER_SIGMAS, (n, z)
 
 
+@pytest.mark.slow
 def test_air_parameters_from_the_tank_pressure(clean_log):
     # Everything else known; the 2 Hz pressure samples determine the bearings'
     # flow and the exhaust velocity (a different hardware flight: both off nominal).

@@ -9,6 +9,7 @@ finite differences of step ``h`` agree to ``O(h^2)`` plus rounding.
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from jax.flatten_util import ravel_pytree
 
 from formation import air as air_model
@@ -102,6 +103,9 @@ def test_slider_rollout_gradients_match_finite_differences():
     _check_against_fd(slider_loss)
 
 
+# Slow tier: the float64 gradient of a scanned world rollout is one of the
+# quick tier's largest compiles; the slider rollout's check above stays quick.
+@pytest.mark.slow
 def test_world_rollout_gradients_match_finite_differences():
     _check_against_fd(world_loss)
 
