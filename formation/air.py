@@ -160,11 +160,12 @@ def initial_air(pressure_bar, air: AirParams) -> AirState:
     return _cached(m, jnp.zeros_like(m), t, air)
 
 
-def _cached(mass_kg, compensation_kg, temperature_k, air: AirParams) -> AirState:
-    """An AirState with its caches (pressure, nozzle ratios) filled in."""
+def _cached(mass_kg, compensation_kg, temperature_k, air: AirParams, ratios=None) -> AirState:
+    """An AirState with its caches (pressure, nozzle ratios) filled in
+    (``ratios``: how, :func:`_nozzle_ratios` or the substep's gated form)."""
     # max(): the inversion's rounding only; the draws keep the gas at or above ambient.
     p = jnp.maximum(pressure_from_mass(mass_kg - compensation_kg, air, temperature_k), air.ambient_pressure_bar)
-    supply, flux = _nozzle_ratios(p, air)
+    supply, flux = (ratios or _nozzle_ratios)(p, air)
     return AirState(
         mass_kg=mass_kg,
         compensation_kg=compensation_kg,
@@ -229,6 +230,64 @@ def _nozzle_ratios(pressure_bar, air: AirParams):
     thrust, flux = gas.nozzle(thruster_supply_bar(pressure_bar, air), pa, g)
     thrust_set, flux_set = gas.nozzle(pa + air.thruster_set_bar_gauge, pa, g)
     return thrust / thrust_set, flux / flux_set
+
+
+def _choked_ratios(pressure_bar, air: AirParams):
+    """:func:`_nozzle_ratios` where every nozzle is choked: the same values
+    there bit for bit (``formation.gas.nozzle_choked``), without the
+    unchoked flow's power, log and square root."""
+    pa, g = air.ambient_pressure_bar, air.heat_capacity_ratio
+    thrust, flux = gas.nozzle_choked(thruster_supply_bar(pressure_bar, air), pa, g)
+    thrust_set, flux_set = gas.nozzle(pa + air.thruster_set_bar_gauge, pa, g)
+    return thrust / thrust_set, flux / flux_set
+
+
+#: Smallest batch (sliders, all environments together) whose substep gates the
+#: nozzle's unchoked flow (:func:`_substep_ratios`): below it the branch (a
+#: reduction, a conditional and their thunks in every substep) costs about
+#: what the power saves. DESIGN: measured in CPU time, one process, alternated
+#: (docs/performance.md, "The world step"): the world at 4,096 x 4 sliders
+#: 1.10-1.23x, 1,024 x 4 1.07x, 500 x 4 even, a 1,000-run chunk of the
+#: docking sweep (2,000 sliders) 0.96x.
+GATE_MIN_SLIDERS = 4096
+
+
+def _substep_ratios(pressure_bar, air: AirParams):
+    """:func:`_nozzle_ratios` of a substep's new pressure. A tank above about
+    twice ambient feeds choked nozzles (their flow linear in the supply), so
+    under ``vmap`` over a batch of at least :data:`GATE_MIN_SLIDERS` sliders
+    the unchoked flow (a power of the pressure ratio, in every substep the
+    costliest air physics) is evaluated only when some nozzle of the batch is
+    unchoked: a branch for the whole batch, the same values either way."""
+    return _gated_ratios(pressure_bar, air)
+
+
+@jax.custom_jvp
+def _gated_ratios(pressure_bar, air):
+    @jax.custom_batching.custom_vmap
+    def gated(pressure_bar, air):
+        return _nozzle_ratios(pressure_bar, air)
+
+    @gated.def_vmap
+    def _rule(axis_size, in_batched, pressure_bar, air):
+        axes = jax.tree.map(lambda b: 0 if b else None, tuple(in_batched))
+        full = jax.vmap(_nozzle_ratios, in_axes=axes, axis_size=axis_size)
+        choked = jax.vmap(_choked_ratios, in_axes=axes, axis_size=axis_size)
+        p = pressure_bar if in_batched[0] else jnp.broadcast_to(pressure_bar, (axis_size, *jnp.shape(pressure_bar)))
+        if p.size < GATE_MIN_SLIDERS:
+            out = full(p, air)
+        else:
+            pa, g = air.ambient_pressure_bar, air.heat_capacity_ratio
+            all_choked = jnp.all(gas.is_choked(thruster_supply_bar(p, air), pa, g))
+            out = jax.lax.cond(all_choked, choked, full, p, air)
+        return out, (True, True)
+
+    return gated(pressure_bar, air)
+
+
+@_gated_ratios.defjvp
+def _gated_ratios_jvp(primals, tangents):
+    return jax.jvp(_nozzle_ratios, primals, tangents)
 
 
 def supply_factor(state: AirState, air: AirParams) -> jnp.ndarray:
@@ -341,7 +400,7 @@ def substep(state: AirState, air: AirParams, thrust_full_n, dt_s) -> tuple[AirSt
         used = jnp.clip(want, 0.0, jnp.maximum(mass - _floor_mass_kg(air, air.ambient_temperature_k), 0.0))
         temperature = state.temperature_k
     m_new, comp = _kahan_draw(state, used)
-    new = _cached(m_new, comp, temperature, air)
+    new = _cached(m_new, comp, temperature, air, _substep_ratios)
     return new, AirStep(supply_factor=supply, used_kg=used, pressure_bar=new.pressure_bar, lifted=lifted(new.pressure_bar, air))
 
 

@@ -100,6 +100,31 @@ def critical_pressure_ratio(gamma):
     return (2.0 / (gamma + 1.0)) ** (gamma / (gamma - 1.0))
 
 
+def _critical(gamma):
+    """``(base, w, crit)`` of a converging nozzle: ``base = 2 / (gamma + 1)``,
+    ``w = base^(1 / (gamma - 1))`` and the critical pressure ratio ``crit = base w``."""
+    base = 2.0 / (gamma + 1.0)
+    w = base ** (1.0 / (gamma - 1.0))
+    return base, w, base * w
+
+
+def is_choked(p0_bar, pa_bar, gamma):
+    """Whether the nozzle of :func:`nozzle` is choked (``pa / p0`` at or below
+    the critical ratio), as :func:`nozzle` decides it."""
+    crit = _critical(gamma)[2]
+    return jnp.maximum(p0_bar, pa_bar) * crit >= pa_bar
+
+
+def nozzle_choked(p0_bar, pa_bar, gamma):
+    """:func:`nozzle` where it is choked (:func:`is_choked`): the same
+    expressions, so the same values bit for bit there, without the power of
+    the pressure ratio that only the unchoked flow needs. Elsewhere not the
+    nozzle's values."""
+    p0 = jnp.maximum(p0_bar, pa_bar)
+    base, w, crit = _critical(gamma)
+    return p0 * (1.0 + gamma) * crit - pa_bar, p0 * jnp.sqrt(gamma * base) * w
+
+
 def nozzle(p0_bar, pa_bar, gamma):
     """Thrust per throat area and mass flux of an ideal converging nozzle.
 
@@ -118,18 +143,16 @@ def nozzle(p0_bar, pa_bar, gamma):
     power of the pressure ratio serves both (the substep's cost).
     """
     p0 = jnp.maximum(p0_bar, pa_bar)
-    base = 2.0 / (gamma + 1.0)
-    w = base ** (1.0 / (gamma - 1.0))
-    crit = base * w
-    choked = p0 * crit >= pa_bar
+    choked = is_choked(p0_bar, pa_bar, gamma)
+    choked_thrust, choked_flux = nozzle_choked(p0_bar, pa_bar, gamma)
     pr = pa_bar / p0
     # exp(k log pr), not pr ** k: XLA's CPU power handles every sign and
     # special case and cost the world's substep 12 % more (docs/performance.md).
     s = jnp.exp(((gamma - 1.0) / gamma) * jnp.log(pr))
     mach2 = 2.0 / (gamma - 1.0) * (1.0 / s - 1.0)
-    thrust = jnp.where(choked, p0 * (1.0 + gamma) * crit - pa_bar, gamma * pa_bar * jnp.maximum(mach2, 0.0))
+    thrust = jnp.where(choked, choked_thrust, gamma * pa_bar * jnp.maximum(mach2, 0.0))
     unchoked_flux = p0 * (pr / s) * _safe_sqrt(2.0 * gamma / (gamma - 1.0) * (1.0 - s))
-    flux = jnp.where(choked, p0 * jnp.sqrt(gamma * base) * w, unchoked_flux)
+    flux = jnp.where(choked, choked_flux, unchoked_flux)
     return thrust, flux
 
 

@@ -22,6 +22,7 @@ PRECISION_AGREEMENT_S = 0.5  # float32 and float64 flights agree to one control 
 INVERSE_RTOL = {jnp.float32: 2e-6, jnp.float64: 1e-12}
 Z_RTOL = 1.5e-3  # the virial fit against the reference equation of state, 1-300 bar, 293-300 K
 JT_TOL_K = 1.3  # the fitted Joule-Thomson drop against the reference isenthalps
+GATE_ULPS_RTOL = 2.5e-7  # float32: the gate's branches against the plain nozzle, to rounding (2 ulps)
 ISENTROPE_TOL_K = 4.0  # adiabatic blowdown (cv of the ideal gas) against the reference isentrope
 CONTINUITY_PER_BAR = 1.0  # |f(p_set + e) - f(p_set - e)| / e stays bounded (relative units / bar)
 
@@ -313,3 +314,28 @@ def test_air_used_has_finite_gradients_in_the_fittable_parameters(thermal):
         if what == "used":
             g = grad(air.bearing_flow_kg_s, air.exhaust_velocity_m_s, jnp.asarray(200.0))
             assert float(g[0]) > 0 and float(g[1]) < 0  # more bearing flow draws more; a faster exhaust less
+
+
+@pytest.mark.slow
+def test_gated_nozzle_of_a_large_batch_is_the_nozzle():
+    # vmap over at least GATE_MIN_SLIDERS tanks: the substep's nozzle ratios
+    # take the choked-only branch when every nozzle of the batch is choked,
+    # the full nozzle otherwise: the plain nozzle's values either way, to
+    # float32 rounding (the same expressions, compiled in another context:
+    # a last-bit difference in about 1 % of these; bit for bit in the world
+    # rollouts of docs/performance.md); derivatives the plain nozzle's.
+    air = default_air(jnp.float32)
+    n = air_model.GATE_MIN_SLIDERS
+    gated = jax.jit(jax.vmap(lambda p: air_model._substep_ratios(p, air)))
+    plain = jax.jit(jax.vmap(lambda p: air_model._nozzle_ratios(p, air)))
+    high = jnp.linspace(2.5, 200.0, n, dtype=jnp.float32)  # every nozzle choked
+    mixed = jnp.linspace(1.0, 9.0, n, dtype=jnp.float32)  # unchoked below about 1.9 bar
+    pa, g = air.ambient_pressure_bar, air.heat_capacity_ratio
+    assert bool(jnp.all(gas.is_choked(air_model.thruster_supply_bar(high, air), pa, g)))
+    assert not bool(jnp.all(gas.is_choked(air_model.thruster_supply_bar(mixed, air), pa, g)))
+    for p in (high, mixed):
+        for a, b in zip(gated(p), plain(p)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=GATE_ULPS_RTOL, atol=0.0)
+    total = lambda f: jax.grad(lambda p: jnp.sum(f(p)[0] + f(p)[1]))  # noqa: E731
+    for p in (high, mixed):
+        np.testing.assert_allclose(np.asarray(total(gated)(p)), np.asarray(total(plain)(p)), rtol=GATE_ULPS_RTOL, atol=0.0)
