@@ -26,12 +26,17 @@ copy). Agent-steps/s of the bare vector env (random actions, after a warm-up)
 and of SB3 PPO learning through it (``--sb3-ppo-steps`` timesteps, rollout and
 update included, after one warm-up rollout and update), and the ratio. The two
 paths are built side by side and timed alternated (SuperSuit, ours, SuperSuit,
-ours: ``--sb3-repeats``), so both see the same load; the load average is printed. Both paths run the same PPO configuration
-(``--sb3-n-steps``, ``--sb3-batch``, ``--sb3-epochs``; SB3's ``MlpPolicy``)
-with the same torch thread count (``--torch-threads``, default 1: on a shared
-2-core machine torch's two intra-op threads wait on each other at every op,
-which made each small matmul take milliseconds; ``docs/env.md``, "SB3
-benchmark"). The PPO column's update share is printed beside it, and PPO's agent-steps per
+ours: ``--sb3-repeats``), so both see the same load; the load average is
+printed. Both paths run the same PPO configuration (``--sb3-n-steps``,
+``--sb3-batch``, ``--sb3-epochs``; SB3's ``MlpPolicy``) with the same torch
+thread count (``--torch-threads``, default 1: on a shared 2-core machine
+torch's two intra-op threads wait on each other at every op, which made each
+small matmul take milliseconds; ``--torch-threads-update`` sets another count
+for PPO's update alone, on both paths; ``docs/env.md``, "SB3 benchmark"). The
+PPO column's update share and env-step share (time in the vector env's
+``step_wait``) are printed beside it, SB3's own time per agent-step (PPO's
+time outside the env step, the same work on both paths) and the ratio a free
+batched env step would give; and PPO's agent-steps per
 CPU-second of the process (load-independent). Timings never asserted (tests
 don't).
 """
@@ -161,23 +166,41 @@ def _time_vec(vec, actions, n_steps: int) -> tuple[int, float, float]:
     return vec.num_envs * n_steps, time.perf_counter() - t0, time.process_time() - c0
 
 
-def _ppo(vec, ppo: dict):
+def _ppo(vec, ppo: dict, update_threads: int = 0):
     """SB3 PPO over ``vec`` (under ``VecMonitor``), warm: one rollout and
-    update already run (compiles, allocations), its ``train`` timed into
-    ``model.update_s``."""
+    update already run (compiles, allocations). Its ``train`` is timed into
+    ``model.update_s`` (and run on ``update_threads`` torch threads if given:
+    what an SB3 callback's ``_on_rollout_end`` / ``_on_rollout_start`` would
+    set and restore), and the vector env's ``step_wait`` (the env step as SB3
+    waits for it) into ``model.env_s``."""
+    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor
 
     model = PPO("MlpPolicy", VecMonitor(vec), verbose=0, device="cpu", **ppo)  # no seed: SuperSuit's ConcatVecEnv has no seed()
     model.learn(total_timesteps=ppo["n_steps"] * vec.num_envs)
-    train, model.update_s = model.train, 0.0
+    train, step_wait = model.train, vec.step_wait
+    model.update_s = model.env_s = 0.0
 
     def timed_train():
+        rollout_threads = torch.get_num_threads()
+        if update_threads:
+            torch.set_num_threads(update_threads)
         t0 = time.perf_counter()
-        train()
-        model.update_s += time.perf_counter() - t0
+        try:
+            train()
+        finally:
+            model.update_s += time.perf_counter() - t0
+            torch.set_num_threads(rollout_threads)
+
+    def timed_step_wait():
+        t0 = time.perf_counter()
+        out = step_wait()
+        model.env_s += time.perf_counter() - t0
+        return out
 
     model.train = timed_train
+    vec.step_wait = timed_step_wait  # VecMonitor calls its venv's step_wait
     return model
 
 
@@ -188,7 +211,9 @@ def _time_ppo(model, timesteps: int) -> tuple[int, float, float]:
     return timesteps, time.perf_counter() - t0, time.process_time() - c0
 
 
-def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: int, ppo: dict, repeats: int = 2) -> list[tuple]:
+def bench_sb3(
+    scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: int, ppo: dict, repeats: int = 2, update_threads: int = 0
+) -> list[tuple]:
     """Both vector envs built side by side and timed alternated (SuperSuit,
     ours, SuperSuit, ours, ... ``repeats`` times each), first bare stepping,
     then PPO: each path's totals over its repeats."""
@@ -207,7 +232,7 @@ def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: in
         for i, (v, a) in enumerate(zip(vecs, acts)):
             env_tot[i] = [x + y for x, y in zip(env_tot[i], _time_vec(v, a, steps[i]))]
     ppo_tot = [[0, 0.0, 0.0], [0, 0.0, 0.0]]
-    models = [_ppo(v, ppo) for v in vecs] if ppo_steps else []
+    models = [_ppo(v, ppo, update_threads) for v in vecs] if ppo_steps else []
     for _ in range(repeats if ppo_steps else 0):
         for i, m in enumerate(models):
             ppo_tot[i] = [x + y for x, y in zip(ppo_tot[i], _time_ppo(m, ppo_steps))]
@@ -215,8 +240,9 @@ def bench_sb3(scenario: str, mode: str, n_envs: int, n_steps: int, ppo_steps: in
     for i, v in enumerate(vecs):
         (n, w, c), (pn, pw, pc) = env_tot[i], ppo_tot[i]
         share = models[i].update_s / pw if models else float("nan")
+        env_share = models[i].env_s / pw if models else float("nan")
         rate = (lambda a, b: a / b if b else float("nan"))
-        rows.append((names[i], v.num_envs, rate(n, w), rate(pn, pw), share, rate(n, c), rate(pn, pc)))
+        rows.append((names[i], v.num_envs, rate(n, w), rate(pn, pw), share, env_share, rate(n, c), rate(pn, pc)))
         v.close()
     return rows
 
@@ -242,6 +268,7 @@ def main(argv=None) -> int:
     p.add_argument("--sb3-batch", type=int, default=4096, help="PPO batch_size, both paths")
     p.add_argument("--sb3-epochs", type=int, default=2, help="PPO n_epochs, both paths")
     p.add_argument("--torch-threads", type=int, default=1, help="torch.set_num_threads for both paths (0: torch's default)")
+    p.add_argument("--torch-threads-update", type=int, default=0, help="torch threads during PPO's update only, both paths (0: as --torch-threads)")
     args = p.parse_args(argv)
 
     import jax
@@ -268,19 +295,31 @@ def main(argv=None) -> int:
             torch.set_num_threads(args.torch_threads)
         ppo = {"n_steps": args.sb3_n_steps, "batch_size": args.sb3_batch, "n_epochs": args.sb3_epochs}
         load0 = os.getloadavg()
-        rows = bench_sb3(args.sb3_scenario, args.sb3_mode, args.sb3_envs, args.sb3_steps, args.sb3_ppo_steps, ppo, args.sb3_repeats)
+        rows = bench_sb3(
+            args.sb3_scenario, args.sb3_mode, args.sb3_envs, args.sb3_steps, args.sb3_ppo_steps, ppo, args.sb3_repeats, args.torch_threads_update
+        )
         load = lambda xs: ", ".join(f"{x:.1f}" for x in xs)  # noqa: E731
         print(f"\nload average (1, 5, 15 min): before {load(load0)}, after {load(os.getloadavg())}; {os.cpu_count()} CPUs")
         print(f"SB3 vector envs ({args.sb3_scenario}, {args.sb3_mode} mode, {args.sb3_envs} environments), agent-steps/s, same run")
-        print(f"PPO (both paths): MlpPolicy, {ppo}, {args.sb3_ppo_steps} timesteps timed; torch threads {torch.get_num_threads()}")
-        print("per s: wall clock; per CPU-s: the process's CPU time (every thread), steadier under load")
-        head = ("env step/s", "PPO learn/s", "update share", "env per CPU-s", "PPO per CPU-s")
+        update_threads = args.torch_threads_update or torch.get_num_threads()
+        print(f"PPO (both paths): MlpPolicy, {ppo}, {args.sb3_ppo_steps} timesteps timed; torch threads {torch.get_num_threads()}, {update_threads} in the update")
+        print("per s: wall clock; per CPU-s: the process's CPU time (every thread), steadier under load;")
+        print("update / env share: of PPO's wall time, in SB3's train() / waiting in the vector env's step_wait")
+        head = ("env step/s", "PPO learn/s", "update share", "env share", "env per CPU-s", "PPO per CPU-s")
         print(f"{'vector env':46s} {'sub-envs':>8s} " + " ".join(f"{h:>13s}" for h in head))
-        for name, n, env_rate, ppo_rate, share, env_cpu, ppo_cpu in rows:
-            print(f"{name:46s} {n:8d} {env_rate:13.0f} {ppo_rate:13.0f} {share:13.0%} {env_cpu:13.0f} {ppo_cpu:13.0f}")
+        for name, n, env_rate, ppo_rate, share, env_share, env_cpu, ppo_cpu in rows:
+            print(f"{name:46s} {n:8d} {env_rate:13.0f} {ppo_rate:13.0f} {share:13.0%} {env_share:13.0%} {env_cpu:13.0f} {ppo_cpu:13.0f}")
         a, b = rows
-        ratio = [b[k] / a[k] for k in (2, 3)] + [float("nan")] + [b[k] / a[k] for k in (5, 6)]
+        ratio = [b[k] / a[k] for k in (2, 3)] + [float("nan")] * 2 + [b[k] / a[k] for k in (6, 7)]
         print(f"{'ratio (batched / SuperSuit)':46s} {'':8s} " + " ".join("" .rjust(13) if r != r else f"{r:12.1f}x" for r in ratio))
+        if args.sb3_ppo_steps:
+            # SB3's own time per agent-step (PPO's time outside the env step: the
+            # update, the policy's forward, buffers, wrappers), paid on both paths;
+            # SuperSuit's whole PPO time over ours outside the env step is the
+            # ratio with a free batched env step.
+            own = [1e6 * (1.0 - r[5]) / r[3] for r in rows]
+            print(f"SB3's own us per agent-step (PPO outside the env step): SuperSuit path {own[0]:.1f}, batched path {own[1]:.1f};"
+                  f" the ratio with a free batched env step would be {1e6 / a[3] / own[1]:.1f}x")
     return 0
 
 

@@ -55,6 +55,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from formation.env.actions import N_MOTIONS
 from formation.env.config import make_config
 from formation.env.functional import AutoReset, FormationEnv
+from formation.env.kernels import compiler_options
 from formation.env.packing import Packer
 from formation.env.params import as_params
 
@@ -105,7 +106,12 @@ def vec_kernels(env: AutoReset, n_envs: int):
         starts = jax.vmap(env.env.reset)(jax.random.split(use, n_envs), params)
         return key, packer.pack(state.replace(next_start=starts))
 
-    return jax.jit(reset), jax.jit(step), jax.jit(resample)
+    # The step with XLA:CPU's older loop emitters (kernels.COMPILER_OPTIONS, as
+    # the PettingZoo adapter's step): at 1 024 environments of rendezvous_v1 it
+    # compiled in 30 s CPU instead of 48 and ran 6 % less CPU a step (equal to
+    # float32 rounding; docs/env.md, "SB3 benchmark"). Reset and resample run
+    # rarely: they keep the defaults.
+    return jax.jit(reset), jax.jit(step, compiler_options=compiler_options()), jax.jit(resample)
 
 
 class FormationVecEnv(VecEnv):
