@@ -31,6 +31,11 @@ os.environ.setdefault("FORMATION_CACHE_DIR", str(Path.home() / ".cache" / "forma
 from formation.cache import enable_compilation_cache  # noqa: E402
 
 enable_compilation_cache()
+# Every compile goes to the test cache, however short: the package stores only
+# compiles of 0.2 s or more (formation.cache.MIN_COMPILE_TIME_S), but a warm
+# suite then compiled about 3,400 small programs again on every run (eager ops,
+# small jitted helpers; a jax.monitoring count), where loading each costs less.
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 from flights import fly  # noqa: E402  (after the x64 flag: it imports the package)
 
