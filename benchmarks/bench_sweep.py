@@ -7,6 +7,9 @@ control steps of 50 substeps):
    dispersed runs in chunks, Parquet parts and the final file included. The
    compile is timed apart (one warm-up chunk), and the sweep is then timed
    warm; "cold" is their sum, what ``formation sweep`` takes from a fresh process.
+   The compile is also split into its stages: tracing the batched rollout,
+   lowering it, and XLA's compile (or, with a warm persistent cache, loading
+   the executable).
 2. The same runs one at a time through the unbatched rollout
    (``formation.rollout.run_batch`` with one key: jitted, batch of 1) on a
    subset, scaled to ``--runs``. These are exactly the sweep's runs.
@@ -54,7 +57,8 @@ def bench_batched(runs: int, chunk_size: int, out_dir: Path) -> dict:
     spec = make_spec(SCENARIO, runs=runs, seed=0, chunk_size=chunk_size)
     t = _clock()
     runner = get_runner(spec)
-    runner(0, min(spec.batch_size, runs))  # compile + one chunk
+    stages = runner.compile()  # trace, lower, compile (or load from the persistent cache)
+    runner(0, min(spec.batch_size, runs))  # the first chunk reuses it
     compile_wall, compile_cpu = _since(t)
     t1 = _clock()
     runner(0, min(spec.batch_size, runs))
@@ -63,7 +67,7 @@ def bench_batched(runs: int, chunk_size: int, out_dir: Path) -> dict:
     result = run_sweep(spec, out_dir / "bench.parquet", progress=False)
     wall, cpu = _since(t)
     return dict(spec=spec, compile_wall=compile_wall - chunk_wall, compile_cpu=compile_cpu, wall=wall, cpu=cpu,
-                chunk_wall=chunk_wall, success=float(np.mean(result.columns["success"])))
+                chunk_wall=chunk_wall, success=float(np.mean(result.columns["success"])), stages=stages)
 
 
 def bench_one_at_a_time(spec, subset: int) -> dict:
@@ -143,6 +147,8 @@ def main(argv=None) -> int:
     print()
     print(f"compile: batched chunk {b['compile_wall']:.1f} s, unbatched {one['compile_wall']:.1f} s"
           + (f", PettingZoo step {pz['compile_wall']:.1f} s" if pz else ""))
+    print("batched chunk's compile by stage (wall / CPU s; 'compile' loads the executable when the cache is warm): "
+          + ", ".join(f"{k} {w:.2f} / {c:.2f}" for k, (w, c) in b["stages"].items()))
     print(f"one warm chunk of {spec.batch_size} runs: {b['chunk_wall']:.2f} s; success rate {100 * b['success']:.2f} %"
           f" (unbatched subset {100 * one['success']:.0f} %)")
     if pz:

@@ -18,6 +18,7 @@ Promises:
 from __future__ import annotations
 
 import re
+import time
 
 import jax
 import jax.numpy as jnp
@@ -84,11 +85,22 @@ class ChunkRunner:
         self.scenario = prepare(spec)
         self.batch = spec.batch_size
 
-    def compile(self) -> None:
+    def compile(self) -> dict[str, tuple[float, float]]:
         """Compile the sweep's batched rollout now (ahead of time), so that the
-        wait can be shown apart from the flying; the first chunk then reuses it."""
+        wait can be shown apart from the flying; the first chunk then reuses it.
+
+        Returns ``{stage: (wall s, CPU s)}`` for ``trace``, ``lower`` and
+        ``compile`` (XLA's compile, or loading the executable from the
+        persistent cache when it is warm)."""
         keys = run_keys(self.spec.seed, np.zeros(self.batch, np.int64))
-        compiled(self.scenario, dtype=jnp.float32).lower(keys).compile()
+        stage = compiled(self.scenario, dtype=jnp.float32)
+        times = {}
+        for name, advance in (("trace", lambda f: f.trace(keys)), ("lower", lambda t: t.lower()),
+                              ("compile", lambda lo: lo.compile())):
+            w, c = time.perf_counter(), time.process_time()
+            stage = advance(stage)
+            times[name] = (time.perf_counter() - w, time.process_time() - c)
+        return times
 
     def __call__(self, start: int, stop: int, *, record: bool = False) -> dict[str, np.ndarray]:
         """Columns of runs ``start <= i < stop`` (``stop - start <= batch_size``)."""
