@@ -55,6 +55,11 @@ from formation.params import ThrusterParams
 from formation.thrusters import nominal_wrench_matrix
 
 
+def _any_tracer(*args) -> bool:
+    """Whether any argument is a JAX tracer (``solve`` is being traced)."""
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args))
+
+
 def _check_bounds(lb, ub) -> None:
     """Raise ``ValueError`` if concrete bounds have ``lb > ub`` anywhere (traced
     bounds are checked inside: ``bounds_ok``)."""
@@ -140,7 +145,12 @@ def solve(
         ValueError: bad shapes, or concrete ``lb > ub``.
     """
     _check_bounds(lb, ub)
-    return _solve(a, b, lb, ub, weights=weights, dual0=dual0, iterations=iterations, first=first, inner=inner, rho=rho, tolerance=tolerance, max_demand=max_demand, settle_tol=settle_tol, searched=searched, track_iterations=track_iterations, chunk=chunk)
+    # Inside another trace (the world's step under jit and vmap) the jit of
+    # _solve would trace it into a program of its own, then batch that
+    # program once per vmap level; called plainly, the same operations are
+    # batched as they are traced (the sweep's trace: measured in docs/sweeps.md).
+    solve_fn = _solve.__wrapped__ if _any_tracer(a, b, lb, ub, weights, dual0) else _solve
+    return solve_fn(a, b, lb, ub, weights=weights, dual0=dual0, iterations=iterations, first=first, inner=inner, rho=rho, tolerance=tolerance, max_demand=max_demand, settle_tol=settle_tol, searched=searched, track_iterations=track_iterations, chunk=chunk)
 
 
 @functools.partial(jax.jit, static_argnames=("iterations", "first", "inner", "rho", "tolerance", "max_demand", "settle_tol", "searched", "track_iterations", "chunk"))
