@@ -133,6 +133,12 @@ def _when_any(fn, pred, state, consts):
     def _rule(axis_size, in_batched, pred, state, consts):
         pred_batched, state_batched, consts_batched = in_batched
         axes = jax.tree.map(lambda b: 0 if b else None, (state_batched, consts_batched))
+        cap = compact_capacity(axis_size) if pred_batched else 0
+        if cap:
+            count = jnp.sum(pred, dtype=jnp.int32)
+            member = jnp.nonzero(pred, size=cap, fill_value=axis_size)[0]
+            out = _gathered_then_whole(fn, axes, axis_size, cap, count, member, state, consts, in_batched)
+            return out, jax.tree.map(lambda _: True, out)
         whole = jax.vmap(fn, in_axes=axes, axis_size=axis_size)
         skip = functools.partial(_skip, whole)
         spread = lambda v, b: v if b else jnp.broadcast_to(v, (axis_size, *jnp.shape(v)))  # noqa: E731
@@ -142,31 +148,54 @@ def _when_any(fn, pred, state, consts):
             kept, extra = skip(s, c)
             return jax.tree.map(spread, kept, state_batched), extra
 
-        branches = [skipped, whole]
-        cap = compact_capacity(axis_size) if pred_batched else 0
-        if not pred_batched:
-            index = pred.astype(jnp.int32)
-        elif cap == 0:
-            index = jnp.any(pred).astype(jnp.int32)
-        else:
-            count = jnp.sum(pred, dtype=jnp.int32)
-            index = jnp.where(count == 0, 0, jnp.where(count <= cap, 2, 1))
-            member = jnp.nonzero(pred, size=cap, fill_value=axis_size)[0]
-
-            def compacted(s, c):
-                # Padding slots read the last member and are dropped on the way back.
-                pick = lambda v, b: v[jnp.minimum(member, axis_size - 1)] if b else v  # noqa: E731
-                sub = jax.vmap(fn, in_axes=axes, axis_size=cap)(
-                    jax.tree.map(pick, s, state_batched), jax.tree.map(pick, c, consts_batched)
-                )
-                base = skipped(s, c)
-                return jax.tree.map(lambda full, part: full.at[member].set(part, mode="drop"), base, sub)
-
-            branches.append(compacted)
-        out = jax.lax.switch(index, branches, state, consts)
+        index = (jnp.any(pred) if pred_batched else pred).astype(jnp.int32)
+        out = jax.lax.switch(index, [skipped, whole], state, consts)
         return out, jax.tree.map(lambda _: True, out)
 
     return gated(pred, state, consts)
+
+
+def _gathered_then_whole(fn, axes, axis_size, cap, count, member, state, consts, in_batched):
+    """:func:`when_any` on a batch of ``axis_size`` with ``count`` members
+    (the first ``cap`` indices ``member``, padded with ``axis_size``): a
+    conditional whose outputs are the ``cap`` gathered members' results only
+    (zeros when ``count`` is 0 or above ``cap``), scattered back outside it
+    (every index dropped then); then, above ``cap``, the whole batch, in a
+    loop of at most one trip (a loop updates its carry in place). Why: a
+    conditional's outputs are buffers of their own, so a branch that passes
+    the state through copies all of it every time it is taken
+    (``docs/performance.md``, "The world step"). The same results as
+    gathering inside the branch: the same ``fn`` on the same rows."""
+    _, state_batched, consts_batched = in_batched
+    spread = lambda v, b: v if b else jnp.broadcast_to(v, (axis_size, *jnp.shape(v)))  # noqa: E731
+    full = jax.tree.map(spread, state, state_batched)
+    whole = jax.vmap(fn, in_axes=axes, axis_size=axis_size)
+    extra_shape = jax.eval_shape(whole, state, consts)[1]
+    extra = jax.tree.map(lambda e: jnp.zeros(e.shape, e.dtype), extra_shape)
+    few = (count > 0) & (count <= cap)
+    safe = jnp.minimum(member, axis_size - 1)
+
+    def rows(s, c):
+        # Padding slots read the last member and are dropped on the way back.
+        pick = lambda v, b: v[safe] if b else v  # noqa: E731
+        return jax.vmap(fn, in_axes=axes, axis_size=cap)(
+            jax.tree.map(pick, s, state_batched), jax.tree.map(pick, c, consts_batched)
+        )
+
+    def no_rows(s, c):
+        shapes = jax.eval_shape(rows, s, c)
+        return jax.tree.map(lambda e: jnp.zeros(e.shape, e.dtype), shapes)
+
+    sub = jax.lax.cond(few, rows, no_rows, state, consts)
+    where = jnp.where(few, member, axis_size)
+    out = jax.tree.map(lambda f, part: f.at[where].set(part, mode="drop"), (full, extra), sub)
+    every = (jax.tree.map(lambda _: 0, state_batched), axes[1])
+
+    def once(t):
+        _, (s, _) = t
+        return jnp.zeros((), bool), jax.vmap(fn, in_axes=every, axis_size=axis_size)(s, consts)
+
+    return jax.lax.while_loop(lambda t: t[0], once, (count > cap, out))[1]
 
 
 @_when_any.defjvp
