@@ -55,6 +55,11 @@ def _cond(true_fn, false_fn, pred, state, consts):
     return jax.lax.cond(pred, true_fn, false_fn, state, consts)
 
 
+def _batched(v, is_batched: bool, axis_size: int):
+    """``v`` with the batch axis in front: as it is if batched, else broadcast."""
+    return v if is_batched else jnp.broadcast_to(v, (axis_size, *jnp.shape(v)))
+
+
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
 def _batch_cond(true_fn, false_fn, pred, state, consts):
     @jax.custom_batching.custom_vmap
@@ -70,9 +75,7 @@ def _batch_cond(true_fn, false_fn, pred, state, consts):
         # then batches its body once, not again for each carry that turns
         # batched (the trace of a batched world step: DESIGN, a cost of the
         # sweep's warm start).
-        state = jax.tree.map(
-            lambda v, b: v if b else jnp.broadcast_to(v, (axis_size, *jnp.shape(v))), state, state_batched
-        )
+        state = jax.tree.map(lambda v, b: _batched(v, b, axis_size), state, state_batched)
         axes = (jax.tree.map(lambda _: 0, state_batched), jax.tree.map(lambda b: 0 if b else None, consts_batched))
         run = jnp.any(pred) if pred_batched else pred
         branches = [jax.vmap(fn, in_axes=axes, axis_size=axis_size) for fn in (true_fn, false_fn)]
@@ -141,12 +144,11 @@ def _when_any(fn, pred, state, consts):
             return out, jax.tree.map(lambda _: True, out)
         whole = jax.vmap(fn, in_axes=axes, axis_size=axis_size)
         skip = functools.partial(_skip, whole)
-        spread = lambda v, b: v if b else jnp.broadcast_to(v, (axis_size, *jnp.shape(v)))  # noqa: E731
 
         def skipped(s, c):
             # Every output batched: the unbatched parts of the state broadcast.
             kept, extra = skip(s, c)
-            return jax.tree.map(spread, kept, state_batched), extra
+            return jax.tree.map(lambda v, b: _batched(v, b, axis_size), kept, state_batched), extra
 
         index = (jnp.any(pred) if pred_batched else pred).astype(jnp.int32)
         out = jax.lax.switch(index, [skipped, whole], state, consts)
@@ -167,11 +169,7 @@ def _gathered_then_whole(fn, axes, axis_size, cap, count, member, state, consts,
     (``docs/performance.md``, "The world step"). The same results as
     gathering inside the branch: the same ``fn`` on the same rows."""
     _, state_batched, consts_batched = in_batched
-    spread = lambda v, b: v if b else jnp.broadcast_to(v, (axis_size, *jnp.shape(v)))  # noqa: E731
-    full = jax.tree.map(spread, state, state_batched)
-    whole = jax.vmap(fn, in_axes=axes, axis_size=axis_size)
-    extra_shape = jax.eval_shape(whole, state, consts)[1]
-    extra = jax.tree.map(lambda e: jnp.zeros(e.shape, e.dtype), extra_shape)
+    full = jax.tree.map(lambda v, b: _batched(v, b, axis_size), state, state_batched)
     few = (count > 0) & (count <= cap)
     safe = jnp.minimum(member, axis_size - 1)
 
@@ -182,11 +180,13 @@ def _gathered_then_whole(fn, axes, axis_size, cap, count, member, state, consts,
             jax.tree.map(pick, s, state_batched), jax.tree.map(pick, c, consts_batched)
         )
 
-    def no_rows(s, c):
-        shapes = jax.eval_shape(rows, s, c)
-        return jax.tree.map(lambda e: jnp.zeros(e.shape, e.dtype), shapes)
-
-    sub = jax.lax.cond(few, rows, no_rows, state, consts)
+    # The gathered rows' shapes, traced once: every output of the vmapped fn
+    # has the batch axis in front, so the whole batch's extra outputs are the
+    # same shapes with axis_size rows.
+    shapes = jax.eval_shape(rows, state, consts)
+    zeros = lambda e, n: jnp.zeros((n, *e.shape[1:]), e.dtype)  # noqa: E731
+    extra = jax.tree.map(lambda e: zeros(e, axis_size), shapes[1])
+    sub = jax.lax.cond(few, rows, lambda s, c: jax.tree.map(lambda e: zeros(e, cap), shapes), state, consts)
     where = jnp.where(few, member, axis_size)
     out = jax.tree.map(lambda f, part: f.at[where].set(part, mode="drop"), (full, extra), sub)
     every = (jax.tree.map(lambda _: 0, state_batched), axes[1])
