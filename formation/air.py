@@ -252,28 +252,28 @@ def _choked_ratios(pressure_bar, air: AirParams):
 GATE_MIN_SLIDERS = 4096
 
 
+@jax.custom_jvp
 def _substep_ratios(pressure_bar, air: AirParams):
     """:func:`_nozzle_ratios` of a substep's new pressure. A tank above about
     twice ambient feeds choked nozzles (their flow linear in the supply), so
     under ``vmap`` over a batch of at least :data:`GATE_MIN_SLIDERS` sliders
     the unchoked flow (a power of the pressure ratio, in every substep the
     costliest air physics) is evaluated only when some nozzle of the batch is
-    unchoked: a branch for the whole batch, the same values either way."""
-    return _gated_ratios(pressure_bar, air)
+    unchoked: a branch for the whole batch, the same values either way
+    (derivatives: the plain nozzle's)."""
 
-
-@jax.custom_jvp
-def _gated_ratios(pressure_bar, air):
     @jax.custom_batching.custom_vmap
     def gated(pressure_bar, air):
         return _nozzle_ratios(pressure_bar, air)
 
     @gated.def_vmap
     def _rule(axis_size, in_batched, pressure_bar, air):
-        axes = jax.tree.map(lambda b: 0 if b else None, tuple(in_batched))
+        # The pressure goes in batched (broadcast if it is not), the air
+        # parameters as they come.
+        p = pressure_bar if in_batched[0] else jnp.broadcast_to(pressure_bar, (axis_size, *jnp.shape(pressure_bar)))
+        axes = (0, jax.tree.map(lambda b: 0 if b else None, in_batched[1]))
         full = jax.vmap(_nozzle_ratios, in_axes=axes, axis_size=axis_size)
         choked = jax.vmap(_choked_ratios, in_axes=axes, axis_size=axis_size)
-        p = pressure_bar if in_batched[0] else jnp.broadcast_to(pressure_bar, (axis_size, *jnp.shape(pressure_bar)))
         if p.size < GATE_MIN_SLIDERS:
             out = full(p, air)
         else:
@@ -285,8 +285,8 @@ def _gated_ratios(pressure_bar, air):
     return gated(pressure_bar, air)
 
 
-@_gated_ratios.defjvp
-def _gated_ratios_jvp(primals, tangents):
+@_substep_ratios.defjvp
+def _substep_ratios_jvp(primals, tangents):
     return jax.jvp(_nozzle_ratios, primals, tangents)
 
 
