@@ -20,7 +20,7 @@ Promises (model in ``docs/air.md``; DESIGN "Air"):
   their supply ``p_s``, calibrated at the set point; the slider is lifted
   while the supply holds ``lift_min_bar_gauge``.
 * Thrusters: an ideal converging nozzle at the thruster supply, choked or not
-  (``formation.gas``): thrust and mass flow follow the supply continuously
+  (``formation.gas``, ``formation.nozzle``): thrust and mass flow follow the supply continuously
   below the set point and vanish at ambient; at fixed pressures the mass flow
   goes as ``1 / sqrt(T0)``, ``T0`` the stagnation temperature (room
   temperature, or with ``thermal`` the tank's less the regulator's
@@ -35,7 +35,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from formation import gas
+from formation import gas, nozzle
+from formation.nozzle import GATE_MIN_SLIDERS  # noqa: F401  (re-exported)
 from formation.params import AirParams
 from formation.pytree import pytree_dataclass
 
@@ -224,70 +225,15 @@ def thrust_supply_factor(pressure_bar, air: AirParams):
 
 
 def _nozzle_ratios(pressure_bar, air: AirParams):
-    """Thrust and mass flux of the nozzles at the thruster supply over their
-    values at the set point (one nozzle evaluation for both)."""
-    pa, g = air.ambient_pressure_bar, air.heat_capacity_ratio
-    thrust, flux = gas.nozzle(thruster_supply_bar(pressure_bar, air), pa, g)
-    thrust_set, flux_set = gas.nozzle(pa + air.thruster_set_bar_gauge, pa, g)
-    return thrust / thrust_set, flux / flux_set
+    """Thrust and mass flux of the nozzles at the thruster supply of a tank
+    pressure over their values at the set point (``formation.nozzle``)."""
+    return nozzle.ratios(thruster_supply_bar(pressure_bar, air), air)
 
 
-def _choked_ratios(pressure_bar, air: AirParams):
-    """:func:`_nozzle_ratios` where every nozzle is choked: the same values
-    there bit for bit (``formation.gas.nozzle_choked``), without the
-    unchoked flow's power, log and square root."""
-    pa, g = air.ambient_pressure_bar, air.heat_capacity_ratio
-    thrust, flux = gas.nozzle_choked(thruster_supply_bar(pressure_bar, air), pa, g)
-    thrust_set, flux_set = gas.nozzle(pa + air.thruster_set_bar_gauge, pa, g)
-    return thrust / thrust_set, flux / flux_set
-
-
-#: Smallest batch (sliders, all environments together) whose substep gates the
-#: nozzle's unchoked flow (:func:`_substep_ratios`): below it the branch (a
-#: reduction, a conditional and their thunks in every substep) costs about
-#: what the power saves. DESIGN: measured in CPU time, one process, alternated
-#: (docs/performance.md, "The world step"): the world at 4,096 x 4 sliders
-#: 1.10-1.23x, 1,024 x 4 1.07x, 500 x 4 even, a 1,000-run chunk of the
-#: docking sweep (2,000 sliders) 0.96x.
-GATE_MIN_SLIDERS = 4096
-
-
-@jax.custom_jvp
 def _substep_ratios(pressure_bar, air: AirParams):
-    """:func:`_nozzle_ratios` of a substep's new pressure. A tank above about
-    twice ambient feeds choked nozzles (their flow linear in the supply), so
-    under ``vmap`` over a batch of at least :data:`GATE_MIN_SLIDERS` sliders
-    the unchoked flow (a power of the pressure ratio, in every substep the
-    costliest air physics) is evaluated only when some nozzle of the batch is
-    unchoked: a branch for the whole batch, the same values either way
-    (derivatives: the plain nozzle's)."""
-
-    @jax.custom_batching.custom_vmap
-    def gated(pressure_bar, air):
-        return _nozzle_ratios(pressure_bar, air)
-
-    @gated.def_vmap
-    def _rule(axis_size, in_batched, pressure_bar, air):
-        # The pressure goes in batched (broadcast if it is not), the air
-        # parameters as they come.
-        p = pressure_bar if in_batched[0] else jnp.broadcast_to(pressure_bar, (axis_size, *jnp.shape(pressure_bar)))
-        axes = (0, jax.tree.map(lambda b: 0 if b else None, in_batched[1]))
-        full = jax.vmap(_nozzle_ratios, in_axes=axes, axis_size=axis_size)
-        choked = jax.vmap(_choked_ratios, in_axes=axes, axis_size=axis_size)
-        if p.size < GATE_MIN_SLIDERS:
-            out = full(p, air)
-        else:
-            pa, g = air.ambient_pressure_bar, air.heat_capacity_ratio
-            all_choked = jnp.all(gas.is_choked(thruster_supply_bar(p, air), pa, g))
-            out = jax.lax.cond(all_choked, choked, full, p, air)
-        return out, (True, True)
-
-    return gated(pressure_bar, air)
-
-
-@_substep_ratios.defjvp
-def _substep_ratios_jvp(primals, tangents):
-    return jax.jvp(_nozzle_ratios, primals, tangents)
+    """:func:`_nozzle_ratios` of a substep's new tank pressure, the nozzle's
+    unchoked flow gated for large batches (``formation.nozzle.gated_ratios``)."""
+    return nozzle.gated_ratios(thruster_supply_bar(pressure_bar, air), air)
 
 
 def supply_factor(state: AirState, air: AirParams) -> jnp.ndarray:
