@@ -18,6 +18,14 @@ Promises:
   GPU caches are then left off (``jax_persistent_cache_enable_xla_caches =
   "none"``, unless the user set it), since their path, inside the cache
   directory, is part of every key (``docs/performance.md``, "Compile time").
+* It does not import JAX itself when JAX is not imported yet (the CLI, before
+  a command's body runs): it then sets JAX's own environment variables
+  (``JAX_COMPILATION_CACHE_DIR`` and the two options below), which JAX reads
+  when it is imported, so that a command that stops at bad input stops before
+  JAX's import (1.3-1.7 s of CPU). Child processes (Ray workers started
+  locally, a pytest child) inherit them, and with them the same cache.
+* A minimum compile time the user set (``JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS``)
+  is kept; otherwise it is :data:`MIN_COMPILE_TIME_S`.
 * Only XLA's compiled code is kept, not JAX's traced programs: a warm start
   still traces and lowers (``docs/performance.md``, "Compile time", says what
   that costs and why the stored ``jax.export`` programs were removed).
@@ -26,6 +34,7 @@ Promises:
 from __future__ import annotations
 
 import os
+import sys
 import warnings
 from pathlib import Path
 
@@ -41,6 +50,10 @@ _enabled_dir: Path | None = None
 #: JAX's option that puts XLA's GPU kernel and autotuning caches inside the
 #: cache directory; their path joins every compile's key, on the CPU too.
 XLA_CACHES_OPTION = "jax_persistent_cache_enable_xla_caches"
+#: JAX's options this module sets, by their config names (each also read by
+#: JAX from the upper-cased environment variable when it is imported).
+DIR_OPTION = "jax_compilation_cache_dir"
+MIN_TIME_OPTION = "jax_persistent_cache_min_compile_time_secs"
 
 
 def _accelerator_plugin_installed() -> bool:
@@ -52,11 +65,10 @@ def _accelerator_plugin_installed() -> bool:
     return any(importlib.util.find_spec(name) is not None for name in ("jax_plugins", "libtpu"))
 
 
-def _keys_without_path(jax) -> None:
-    """Leave JAX's GPU caches off on a CPU-only install, so the keys do not hold the path."""
-    if XLA_CACHES_OPTION.upper() in os.environ or _accelerator_plugin_installed():
-        return  # the user's choice, or a GPU/TPU whose autotuning cache is worth a path in the key
-    jax.config.update(XLA_CACHES_OPTION, "none")
+def _keys_keep_path() -> bool:
+    """Whether JAX's GPU caches stay as they are: the user's choice, or a
+    GPU/TPU whose autotuning cache is worth a path in the key."""
+    return XLA_CACHES_OPTION.upper() in os.environ or _accelerator_plugin_installed()
 
 
 def cache_dir() -> Path | None:
@@ -74,14 +86,13 @@ def enable_compilation_cache() -> Path | None:
     Returns:
         The directory in use, or ``None`` when the cache is off.
     """
-    import jax  # here, so that importing this module (the CLI does) does not import JAX
-
     global _enabled_dir
     if _enabled_dir is not None:
         return _enabled_dir
-    already = jax.config.jax_compilation_cache_dir
+    jax = sys.modules.get("jax")
+    # The user (or JAX_COMPILATION_CACHE_DIR) chose a directory: keep it.
+    already = jax.config.jax_compilation_cache_dir if jax is not None else os.environ.get(DIR_OPTION.upper())
     if already:
-        # The user (or JAX_COMPILATION_CACHE_DIR) chose a directory: keep it.
         _enabled_dir = Path(already)
         return _enabled_dir
     path = cache_dir()
@@ -92,8 +103,15 @@ def enable_compilation_cache() -> Path | None:
     except OSError as err:
         warnings.warn(f"formation: compilation cache off, cannot create {path} ({err}); set {ENV_VAR}", stacklevel=2)
         return None
-    jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_TIME_S)
-    _keys_without_path(jax)
+    options = {DIR_OPTION: str(path)}
+    if MIN_TIME_OPTION.upper() not in os.environ:
+        options[MIN_TIME_OPTION] = MIN_COMPILE_TIME_S
+    if not _keys_keep_path():
+        options[XLA_CACHES_OPTION] = "none"
+    for name, value in options.items():
+        if jax is not None:
+            jax.config.update(name, value)
+        else:  # read by JAX when it is imported
+            os.environ[name.upper()] = str(value)
     _enabled_dir = path
     return path

@@ -30,19 +30,24 @@ def test_cache_dir_defaults_to_user_cache(monkeypatch, tmp_path):
 
 
 def test_compile_lands_in_cache_and_a_moved_cache_stays_warm(tmp_path):
+    # Enabled before JAX is imported (as the CLI does): through JAX's own
+    # environment variables, without importing JAX.
     script = (
+        "import sys\n"
+        "from formation.cache import enable_compilation_cache\n"
+        "import formation.cache as c; c.MIN_COMPILE_TIME_S = 0.0\n"
+        "d = enable_compilation_cache()\n"
+        "assert 'jax' not in sys.modules\n"
         "import jax, jax.numpy as jnp\n"
         "from jax._src import monitoring\n"
-        "from formation.cache import enable_compilation_cache, MIN_COMPILE_TIME_S\n"
-        "import formation.cache as c; c.MIN_COMPILE_TIME_S = 0.0\n"
+        "assert jax.config.jax_compilation_cache_dir == str(d), jax.config.jax_compilation_cache_dir\n"
+        "assert jax.config.jax_persistent_cache_min_compile_time_secs == 0.0\n"
         "hits = []\n"
         "monitoring.register_event_listener(lambda e, **k: hits.append(e) if e.endswith('/cache_hits') else None)\n"
-        "d = enable_compilation_cache()\n"
-        "jax.config.update('jax_persistent_cache_min_compile_time_secs', 0.0)\n"
         "jax.jit(lambda x: jnp.sin(x) * 3.0 + x)(jnp.arange(7.0)).block_until_ready()\n"
         "print(d, len(hits))\n"
     )
-    env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", cache.XLA_CACHES_OPTION.upper())}
+    env = {k: v for k, v in os.environ.items() if k not in (cache.DIR_OPTION.upper(), cache.MIN_TIME_OPTION.upper(), cache.XLA_CACHES_OPTION.upper())}
     env[cache.ENV_VAR] = str(tmp_path / "jaxcache")
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.split() == [str(tmp_path / "jaxcache"), "0"]
