@@ -188,8 +188,13 @@ def kernel_b(z, w, n_steps):
     return jax.lax.scan(control, z, None, length=n_steps)[0]
 
 
-def kernel_rate(kernel, n, n_steps, repeats) -> float:
+def kernel_rate(kernel, n, n_steps, repeats, shape: tuple[int, ...] | None = None) -> float:
+    """Agent-substeps/s of a bare kernel over ``n`` sliders, its arrays of
+    ``shape`` (default flat ``(n,)``; the world's ``(envs, agents)`` runs at
+    half speed at 4 agents: a minor dimension of 4 fills half an AVX2 register)."""
     z, w = _kernel_inputs(n, np.random.default_rng(1))
+    if shape is not None:
+        z, w = (tuple(v.reshape(shape) for v in group) for group in (z, w))
     fn = jax.jit(kernel, static_argnums=(2,))
     t = best_time(fn, z, w, n_steps, repeats=repeats)
     return n * n_steps * SUBSTEPS / t
@@ -352,9 +357,10 @@ def main() -> None:
     grid = GRID if args.grid is None else tuple(tuple(int(v) for v in g.split("x")) for g in args.grid.split(","))
     have_vmas = not args.no_vmas and importlib.util.find_spec("vmas") is not None
     print(f"# {machine()}; float32; best of {args.repeats}")
-    print("# as/s = agent-substeps per second (10 ms each); a = RK4 with cos/sin per stage; b = carried rotation (ceiling)")
-    head = "| envs x agents | world as/s | kernel a as/s | ceiling b as/s | world / a | **world / ceiling** |"
-    sep = "|---|---:|---:|---:|---:|---:|"
+    print("# as/s = agent-substeps per second (10 ms each); a = RK4 with cos/sin per stage; b = carried rotation (ceiling),")
+    print("# flat (n,) arrays (the headline) and shaped as the world's (envs, agents) arrays (b EA)")
+    head = "| envs x agents | world as/s | kernel a as/s | ceiling b as/s | b EA as/s | world / a | world / b EA | **world / ceiling** |"
+    sep = "|---|---:|---:|---:|---:|---:|---:|---:|"
     if have_vmas:
         head += " VMAS agent-steps/s | world / VMAS |"
         sep += "---:|---:|"
@@ -365,7 +371,8 @@ def main() -> None:
         w = world_rate(e, a, steps, args.repeats)
         ka = kernel_rate(kernel_a, e * a, steps, args.repeats)
         kb = kernel_rate(kernel_b, e * a, steps, args.repeats)
-        row = f"| {e} x {a} | {w:.3g} | {ka:.3g} | {kb:.3g} | {w / ka:.2f} | **{w / kb:.3f}** |"
+        kb_ea = kernel_rate(kernel_b, e * a, steps, args.repeats, shape=(e, a))
+        row = f"| {e} x {a} | {w:.3g} | {ka:.3g} | {kb:.3g} | {kb_ea:.3g} | {w / ka:.2f} | {w / kb_ea:.3f} | **{w / kb:.3f}** |"
         if have_vmas:
             v = vmas_rate(e, a, 20, args.repeats)
             row += f" {v:.3g} | {w / v:.1f}x |"
