@@ -3,8 +3,15 @@
 Promises:
 
 * ``formation.commands.NAME`` holds the command's parser only (``add_parser``)
-  and imports nothing heavier than ``argparse``, so ``formation --help`` and
-  a mistyped argument answer at once, without importing JAX.
+  and imports nothing heavier than ``argparse`` and :mod:`formation.inputs`
+  (standard library only), so ``formation --help`` and a mistyped argument
+  answer at once, without importing JAX.
+* A command may also give ``deferred`` a ``check(args)``: the checks that need
+  only the command line and the files (does the scenario exist, is a ``--fit``
+  name known, does anything answer at ``--address``), run before the body is
+  imported, so input that would stop the command stops it at once. Each rule
+  is written once, in :mod:`formation.inputs` or the check itself; the body
+  does not check it again.
 * ``formation.commands.bodies.NAME`` holds what the command does, with the
   layers it needs imported at its top; :func:`deferred` imports it when the
   command runs. This is the CLI's one deferred import (``docs/architecture.md``).
@@ -16,17 +23,22 @@ import importlib
 from collections.abc import Callable
 
 
-def deferred(name: str) -> Callable:
+def deferred(name: str, check: Callable | None = None) -> Callable:
     """The ``func`` of command ``name``: imports its body when it runs.
 
     Args:
         name: the command (``formation.commands.bodies.<name>``).
+        check: ``check(args)``, run first; it raises a user error
+            (``ValueError``, ``OSError``) for input the body would stop at.
 
     Returns:
-        ``func(args) -> int``, which calls ``bodies.<name>.run(args)``.
+        ``func(args) -> int``, which calls ``check(args)``, then
+        ``bodies.<name>.run(args)``.
     """
 
     def func(args) -> int:
+        if check is not None:
+            check(args)
         return importlib.import_module(f"formation.commands.bodies.{name}").run(args)
 
     func.__qualname__ = f"deferred({name!r})"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from formation.commands import args as args_
 from formation.commands import deferred
+from formation.inputs import PARAMETERS, resolve
 
 DEFAULT_FIT = "mass,inertia,thrust_scale"
 
@@ -23,8 +24,7 @@ def add_parser(sub) -> None:
         "with the fitted slider. --synthesize writes a log flown by the simulator instead.",
     )
     p.add_argument("log", metavar="LOG", nargs="?", help="flight log, .csv or .parquet (layout: docs/fit.md)")
-    p.add_argument("--fit", default=DEFAULT_FIT, help=f"comma-separated parameters to estimate (default {DEFAULT_FIT}; known: "
-                   "mass, inertia, com_offset, thrust_scale, misalignment, bearing_flow, exhaust_velocity)")  # fmt: skip
+    p.add_argument("--fit", default=DEFAULT_FIT, help=f"comma-separated parameters to estimate (default {DEFAULT_FIT}; known: {', '.join(PARAMETERS)})")
     p.add_argument("--prior", action="append", default=[], metavar="NAME=MEAN:STD",
                    help="Gaussian prior on a fitted parameter, e.g. mass=4.436:0.002 (a weighed mass); repeatable")  # fmt: skip
     p.add_argument("--horizon-s", type=args_.positive_float, default=4.0, help="length of each prediction segment, s (default 4)")
@@ -40,4 +40,31 @@ def add_parser(sub) -> None:
     g.add_argument("--duration-s", type=args_.positive_float, default=28.0, help="length of the synthetic flight, s (default 28)")
     g.add_argument("--seed", type=args_.seed, default=0, help="seed of the perturbed hardware, manoeuvre and noise (default 0)")
     g.add_argument("--noise", action="store_true", help="add measurement noise of --position-std-m and --yaw-std-rad")
-    p.set_defaults(func=deferred("fit"))
+    p.set_defaults(func=deferred("fit", check))
+
+
+def fit_names(text: str) -> tuple[str, ...]:
+    """The parameters ``--fit`` names, each one of :data:`formation.inputs.PARAMETERS`.
+
+    Raises:
+        ValueError: an unknown name (the message lists the known ones).
+    """
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    for n in names:
+        if n not in PARAMETERS:
+            raise ValueError(f"--fit {n!r}: unknown parameter (known: {', '.join(PARAMETERS)})")
+    return names
+
+
+def check(args) -> None:
+    """Before JAX: LOG or ``--synthesize`` (one of them), the ``--fit`` names, and
+    the ``--scenario`` template when ``--out`` will be written from it."""
+    if args.synthesize:
+        if args.log:
+            raise ValueError(f"give either LOG ({args.log}) or --synthesize, not both")
+        return
+    if not args.log:
+        raise ValueError("give a LOG to fit (or --synthesize OUT.csv to make one)")
+    fit_names(args.fit)
+    if args.out:
+        resolve(args.scenario)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from formation.commands import args as args_
 from formation.commands import deferred
+from formation.inputs import resolve
 
 
 def add_parser(sub) -> None:
@@ -31,4 +32,9 @@ def add_parser(sub) -> None:
     p.add_argument("--spawn", action="store_true",
                    help="stream the run to a new rerun viewer (without a display: a warning, and the recording "
                    "goes to --rerun or SCENARIO.seedS.runI.rrd)")
-    p.set_defaults(func=deferred("run"))
+    p.set_defaults(func=deferred("run", check))
+
+
+def check(args) -> None:
+    """Before JAX: the scenario is a file or a bundled name (the body's ``load`` resolves it the same way)."""
+    resolve(args.scenario)

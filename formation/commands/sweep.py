@@ -6,6 +6,7 @@ import argparse
 
 from formation.commands import args as args_
 from formation.commands import deferred
+from formation.inputs import CONNECT_TIMEOUT_S, probe, resolve
 
 EPILOG = """\
 dispersions (--vary, repeatable; docs/sweeps.md):
@@ -45,7 +46,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--address", default=None, metavar="ADDR", help="Ray cluster address (default: start a local Ray)")
     p.add_argument("--connect-timeout", type=args_.positive_float, default=None, metavar="S",
-                   help="give up on --address after S seconds (default 15)")
+                   help=f"give up on --address after S seconds (default {CONNECT_TIMEOUT_S:g})")
     p.add_argument("--num-cpus", type=args_.positive_int, default=None, metavar="C", help="CPUs of a local Ray (default: all)")
     p.add_argument("--resume", action="store_true", help="continue the interrupted sweep in OUT.parts/")
     p.add_argument("--trajectories", default=None, metavar="IDS",
@@ -54,4 +55,17 @@ def add_parser(subparsers) -> None:
     p.add_argument("--rerun", type=args_.output_file, default=None, metavar="FILE.rrd", help="where --record-run writes (default <stem>.run<I>.rrd)")
     p.add_argument("--out", type=args_.output_file, required=True, metavar="FILE.parquet", help="results file")
     p.add_argument("--quiet", action="store_true", help="no progress bar or status lines")
-    p.set_defaults(func=deferred("sweep"))
+    p.set_defaults(func=deferred("sweep", check))
+
+
+def check(args) -> None:
+    """Before JAX: the scenario is a file or a bundled name, ``--record-run`` /
+    ``--rerun`` fit ``--runs``, and something answers at ``--address``
+    (the sweep then probes it once more before it joins)."""
+    resolve(args.scenario)
+    if args.record_run is not None and not 0 <= args.record_run < args.runs:
+        raise ValueError(f"--record-run {args.record_run} is outside 0..{args.runs - 1}")
+    if args.rerun and args.record_run is None:
+        raise ValueError("--rerun needs --record-run I")
+    if args.backend == "ray" and args.address:
+        probe(args.address, CONNECT_TIMEOUT_S if args.connect_timeout is None else args.connect_timeout)

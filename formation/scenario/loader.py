@@ -9,7 +9,9 @@ field path and the value. The format is documented in ``docs/scenarios.md``.
 This module reads files and the top-level fields; the sections are parsed by
 :mod:`~formation.scenario.sections` (table, sensing, disturbance, agents),
 :mod:`~formation.scenario.phases` (phases and their tasks) and
-:mod:`~formation.scenario.controllers` (controller names and gains).
+:mod:`~formation.scenario.controllers` (controller names and gains). Which
+file a name means (:func:`resolve`, the bundled names) is
+:mod:`formation.inputs`'s, which the command line checks before JAX is imported.
 """
 
 from __future__ import annotations
@@ -20,17 +22,13 @@ import tomllib
 from pathlib import Path
 
 from formation.errors import ScenarioError, Where, check_table, integer, number, string
+from formation.inputs import SCENARIO_DIR, bundled_names, resolve
 from formation.params import Timing
 from formation.scenario.controllers import check_outputs
 from formation.scenario.phases import parse_phases
 from formation.scenario.schema import Scenario
 from formation.scenario.sections import TANK_RATING_BAR, parse_agents, parse_air, parse_disturbance, parse_sensing, parse_table
 
-#: Where the bundled scenarios live: ``formation/scenarios/`` inside an
-#: installed wheel (copied there from ``scenarios/`` by ``setup.py``), else the
-#: repository's ``scenarios/`` (an editable install or a checkout).
-_PACKAGED = Path(__file__).resolve().parents[1] / "scenarios"
-SCENARIO_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parents[2] / "scenarios"
 FORMAT_VERSION = 1
 
 _NAME = re.compile(r"^[a-z][a-z0-9_]*_v[0-9]+$")
@@ -38,26 +36,6 @@ _NAME = re.compile(r"^[a-z][a-z0-9_]*_v[0-9]+$")
 TOP_FIELDS = ("format", "name", "description", "duration_s", "control_dt_s", "table", "sensing", "disturbance", "air", "agents", "phases")
 
 __all__ = ["SCENARIO_DIR", "TANK_RATING_BAR", "bundled_names", "from_dict", "load", "loads", "resolve"]
-
-
-def bundled_names() -> tuple[str, ...]:
-    """Names of the scenarios shipped in ``scenarios/``."""
-    return tuple(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
-
-
-def resolve(name_or_path: str | Path) -> Path:
-    """A path to a scenario file: an existing path, or a bundled name.
-
-    Raises:
-        FileNotFoundError: neither a file nor a bundled name.
-    """
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    bundled = SCENARIO_DIR / f"{name_or_path}.toml"
-    if bundled.is_file():
-        return bundled
-    raise FileNotFoundError(f"no scenario file {str(name_or_path)!r} and no bundled scenario of that name (bundled: {', '.join(bundled_names())})")
 
 
 def load(name_or_path: str | Path) -> Scenario:

@@ -5,7 +5,10 @@ tests flies a run (every error is found before that)."""
 from __future__ import annotations
 
 import json
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -164,3 +167,26 @@ def test_exit_codes_documented():
     for code in (cli.EXIT_OK, cli.EXIT_MISSION_FAILED, cli.EXIT_USER_ERROR, cli.EXIT_INTERNAL_ERROR,
                  cli.EXIT_INTERRUPTED):
         assert re.search(rf"^\| `{code}` \|", page, re.M), f"exit status {code} is not in docs/cli.md"
+
+
+def test_input_errors_stop_before_jax_is_imported(tmp_path):
+    """A scenario that does not exist, an unknown ``--fit`` name and a Ray
+    address with nothing behind it are found by the commands' checks
+    (``formation.inputs``) before the body, and with it JAX, is imported:
+    one child process runs the three and says what it imported."""
+    script = (
+        "import sys\n"
+        "from formation.cli import main\n"
+        "codes = [main(['run', 'no_such_v1']), main(['fit', 'flight.csv', '--fit', 'mass,wingspan']),\n"
+        "         main(['sweep', 'goto_v1', '--runs', '3', '--backend', 'ray', '--address', '127.0.0.1:1',\n"
+        "               '--connect-timeout', '2', '--out', 'g.parquet'])]\n"
+        "print(codes, sorted(m for m in ('jax', 'jaxlib', 'ray', 'rerun') if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])})
+    assert out.stdout.strip() == "[2, 2, 2] []", out.stderr
+    lines = out.stderr.splitlines()
+    assert lines[0].startswith("formation run: error: no scenario file 'no_such_v1' and no bundled scenario")
+    assert lines[1].startswith("formation fit: error: --fit 'wingspan': unknown parameter")
+    assert lines[2].startswith("formation sweep: error: --address 127.0.0.1:1: no Ray cluster answers there")
+    assert list(tmp_path.iterdir()) == []

@@ -9,7 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from formation.fit import PARAMETERS, read_log, report, solve, synthetic, write_log
+from formation.commands.fit import fit_names
+from formation.fit import read_log, report, solve, synthetic, write_log
 from formation.fit.model import NoiseModel
 from formation.fit.solve import Prior
 from formation.params import default_params
@@ -31,12 +32,12 @@ def _priors(specs):
 
 
 def run(args: argparse.Namespace) -> int:
+    # formation.commands.fit.check has checked LOG / --synthesize, the --fit
+    # names and the --scenario template before JAX was imported.
     jax.config.update("jax_enable_x64", True)
 
     base = default_params(jnp.float64)
     if args.synthesize:
-        if args.log:
-            raise ValueError(f"give either LOG ({args.log}) or --synthesize, not both")
         steps = int(round(args.duration_s / base.timing.control_dt_s))
         truth = synthetic.perturbed(base, seed=args.seed)
         commands = synthetic.identification(base, steps, seed=args.seed)
@@ -49,12 +50,7 @@ def run(args: argparse.Namespace) -> int:
               f"inertia {float(truth.platform.inertia_kg_m2):.5g} kg m^2")  # fmt: skip
         print("thrust_scale " + " ".join(f"{v:.4f}" for v in np.asarray(truth.thrusters.thrust_scale)))
         return 0
-    if not args.log:
-        raise ValueError("give a LOG to fit (or --synthesize OUT.csv to make one)")
-    names = tuple(n.strip() for n in args.fit.split(",") if n.strip())
-    for n in names:
-        if n not in PARAMETERS:
-            raise ValueError(f"--fit {n!r}: unknown parameter (known: {', '.join(PARAMETERS)})")
+    names = fit_names(args.fit)
     log = read_log(args.log)
     dt = float(np.median(np.diff(log.t_s)))
     priors = _priors(args.prior)

@@ -12,15 +12,13 @@ from formation.viz.sweep_record import record_rerun
 
 
 def run(args) -> int:
+    # formation.commands.sweep.check has checked the scenario's name, --record-run,
+    # --rerun and --address before JAX was imported.
     spec = make_spec(
         args.scenario, runs=args.runs, seed=args.seed, vary=tuple(args.vary), policy=args.policy,
         chunk_size=args.chunk_size,
     )
     trajectories = parse_ids(args.trajectories, spec.n_runs)
-    if args.record_run is not None and not 0 <= args.record_run < spec.n_runs:
-        raise ValueError(f"--record-run {args.record_run} is outside 0..{spec.n_runs - 1}")
-    if args.rerun and args.record_run is None:
-        raise ValueError("--rerun needs --record-run I")
     result = run_sweep(
         spec, args.out, backend=args.backend, address=args.address, num_cpus=args.num_cpus,
         resume=args.resume, trajectories=trajectories, progress=not args.quiet,
