@@ -12,6 +12,9 @@ Promises:
   imported, so input that would stop the command stops it at once. Each rule
   is written once, in :mod:`formation.inputs` or the check itself; the body
   does not check it again.
+* A command whose recording needs rerun picks that body only when it records
+  (``bodies.run_record``, ``bodies.sweep_record``), so the others do not
+  import rerun.
 * ``formation.commands.bodies.NAME`` holds what the command does, with the
   layers it needs imported at its top; :func:`deferred` imports it when the
   command runs. This is the CLI's one deferred import (``docs/architecture.md``).
@@ -23,23 +26,27 @@ import importlib
 from collections.abc import Callable
 
 
-def deferred(name: str, check: Callable | None = None) -> Callable:
+def deferred(name: str, check: Callable | None = None, body: Callable | None = None) -> Callable:
     """The ``func`` of command ``name``: imports its body when it runs.
 
     Args:
         name: the command (``formation.commands.bodies.<name>``).
         check: ``check(args)``, run first; it raises a user error
             (``ValueError``, ``OSError``) for input the body would stop at.
+        body: ``body(args) -> module name`` under ``formation.commands.bodies``,
+            where the body depends on the arguments (``run_record`` imports
+            rerun, ``run`` does not); default ``name``.
 
     Returns:
-        ``func(args) -> int``, which calls ``check(args)``, then
-        ``bodies.<name>.run(args)``.
+        ``func(args) -> int``, which calls ``check(args)``, then the body's
+        ``run(args)``.
     """
 
     def func(args) -> int:
         if check is not None:
             check(args)
-        return importlib.import_module(f"formation.commands.bodies.{name}").run(args)
+        module = name if body is None else body(args)
+        return importlib.import_module(f"formation.commands.bodies.{module}").run(args)
 
     func.__qualname__ = f"deferred({name!r})"
     return func

@@ -32,7 +32,7 @@ def add_parser(sub) -> None:
     p.add_argument("--spawn", action="store_true",
                    help="stream the run to a new rerun viewer (without a display: a warning, and the recording "
                    "goes to --rerun or SCENARIO.seedS.runI.rrd)")
-    p.set_defaults(func=deferred("run", check))
+    p.set_defaults(func=deferred("run", check, body=lambda a: "run_record" if a.rerun or a.spawn else "run"))
 
 
 def check(args) -> None:

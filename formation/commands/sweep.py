@@ -55,7 +55,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--rerun", type=args_.output_file, default=None, metavar="FILE.rrd", help="where --record-run writes (default <stem>.run<I>.rrd)")
     p.add_argument("--out", type=args_.output_file, required=True, metavar="FILE.parquet", help="results file")
     p.add_argument("--quiet", action="store_true", help="no progress bar or status lines")
-    p.set_defaults(func=deferred("sweep", check))
+    p.set_defaults(func=deferred("sweep", check, body=lambda a: "sweep" if a.record_run is None else "sweep_record"))
 
 
 def check(args) -> None:

@@ -190,3 +190,32 @@ def test_input_errors_stop_before_jax_is_imported(tmp_path):
     assert lines[1].startswith("formation fit: error: --fit 'wingspan': unknown parameter")
     assert lines[2].startswith("formation sweep: error: --address 127.0.0.1:1: no Ray cluster answers there")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "argv, body",
+    [
+        (["run", "goto_v1"], "run"),
+        (["run", "goto_v1", "--rerun", "x.rrd"], "run_record"),
+        (["run", "goto_v1", "--spawn"], "run_record"),
+        (["sweep", "goto_v1", "--out", "r.parquet"], "sweep"),
+        (["sweep", "goto_v1", "--out", "r.parquet", "--record-run", "0"], "sweep_record"),
+    ],
+)
+def test_only_a_recording_body_imports_rerun(argv, body, monkeypatch, tmp_path):
+    """``deferred`` picks the recording body only when the command records; the
+    plain bodies import nothing of ``formation.viz`` (so not rerun)."""
+    import ast
+    import types
+
+    import formation.commands as commands
+
+    monkeypatch.chdir(tmp_path)
+    args = cli.build_parser().parse_args(argv)
+    picked = []
+    monkeypatch.setattr(commands.importlib, "import_module",
+                        lambda name: picked.append(name) or types.SimpleNamespace(run=lambda args: 0))
+    assert args.func(args) == 0 and picked == [f"formation.commands.bodies.{body}"]
+    source = REPO / "formation" / "commands" / "bodies" / f"{argv[0]}.py"
+    imported = {n.module for n in ast.walk(ast.parse(source.read_text())) if isinstance(n, ast.ImportFrom)}
+    assert not any(m.startswith("formation.viz") for m in imported if m), imported

@@ -1,10 +1,14 @@
-"""The body of ``formation run`` (its parser: ``formation.commands.run``)."""
+"""The body of ``formation run`` (its parser: ``formation.commands.run``).
+
+With ``--rerun`` / ``--spawn`` the body is :mod:`formation.commands.bodies.run_record`,
+which flies and prints with :func:`fly_and_print` and then records; so a run
+that records nothing does not import rerun (about 0.45 s of CPU).
+"""
 
 from __future__ import annotations
 
 import argparse
 import math
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -14,16 +18,24 @@ from formation.rollout import failure_name, run_keys, run_one
 from formation.scenario import load
 from formation.sweep.runner import param_column
 from formation.tasks import FAILED, NOT_REACHED, SUCCEEDED
-from formation.viz import record_rollout
-from formation.viz.recorder import display_available
-from formation.viz.runs import run_recording_id
 
 
 def run(args: argparse.Namespace) -> int:
+    _, out = fly_and_print(args, record=False)
+    return exit_status(out)
+
+
+def exit_status(out) -> int:
+    """0 when the mission succeeded, 1 when it failed (``docs/cli.md``)."""
+    return 0 if bool(out["success"]) else 1
+
+
+def fly_and_print(args: argparse.Namespace, *, record: bool):
+    """Fly run ``args.run`` of ``args.seed`` (with its trajectory when ``record``)
+    and print its outcome; returns ``(scenario, outputs)``."""
     if args.float64:
         jax.config.update("jax_enable_x64", True)
 
-    record = bool(args.rerun or args.spawn)
     scenario = load(args.scenario)
     key = run_keys(args.seed, args.run, 1)[0]
     with status_line(f"{scenario.name}: compiling and flying run {args.run} of seed {args.seed}"):
@@ -64,17 +76,7 @@ def run(args: argparse.Namespace) -> int:
             print()
             for k, v in disp.items():
                 print(f"{k:<36} {v:12.5g}")
-    if record:
-
-        path = args.rerun
-        if args.spawn and path is None and not display_available():
-            path = Path(f"{scenario.name}.seed{args.seed}.run{args.run}.rrd")  # keep what --spawn would show
-        with status_line(f"writing the recording of run {args.run}"):
-            path = record_rollout(out, scenario, path=path, spawn=args.spawn,
-                                  recording_id=run_recording_id(scenario.name, args.seed, args.run))
-        if path is not None:
-            print(f"\nrecorded to {path}")
-    return 0 if bool(out["success"]) else 1
+    return scenario, out
 
 
 def _fmt(x) -> str:

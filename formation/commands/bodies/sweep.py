@@ -1,17 +1,24 @@
-"""The body of ``formation sweep`` (its parser: ``formation.commands.sweep``)."""
+"""The body of ``formation sweep`` (its parser: ``formation.commands.sweep``).
+
+With ``--record-run`` the body is :mod:`formation.commands.bodies.sweep_record`,
+which sweeps with :func:`sweep` and then records the run; so a sweep that
+records nothing does not import rerun (about 0.45 s of CPU).
+"""
 
 from __future__ import annotations
-
-import sys
-from pathlib import Path
 
 from formation.sweep import make_spec, run_sweep
 from formation.sweep.spec import parse_ids
 from formation.sweep.stats import format_summary
-from formation.viz.sweep_record import record_rerun
 
 
 def run(args) -> int:
+    sweep(args)
+    return 0
+
+
+def sweep(args):
+    """Fly the sweep and print its summary; returns its :class:`~formation.sweep.SweepSpec`."""
     # formation.commands.sweep.check has checked the scenario's name, --record-run,
     # --rerun and --address before JAX was imported.
     spec = make_spec(
@@ -28,9 +35,4 @@ def run(args) -> int:
     print(f"\nwrote {result.path} ({spec.n_runs} rows; {result.timing_line()})")
     if result.trajectories_path:
         print(f"wrote {result.trajectories_path} (trajectories of runs {args.trajectories})")
-    if args.record_run is not None:
-
-        rrd = Path(args.rerun) if args.rerun else Path(args.out).with_name(f"{Path(args.out).stem}.run{args.record_run}.rrd")
-        msg = record_rerun(spec, args.record_run, rrd, progress=not args.quiet)
-        print(msg, file=sys.stderr if msg.startswith("skipped") else sys.stdout)
-    return 0
+    return spec
