@@ -20,13 +20,13 @@ Promises:
 from __future__ import annotations
 
 import os
-import socket
 import threading
 from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
 import formation
+from formation.inputs import CONNECT_TIMEOUT_S, NO_CLUSTER, probe
 from formation.sweep.runner import get_runner
 from formation.sweep.spec import SweepSpec
 
@@ -35,42 +35,6 @@ ChunkResult = tuple[int, int, Columns]
 
 BACKENDS = ("local", "ray")
 RAY_MISSING = 'the ray backend needs Ray: pip install "formation[ray]"'
-#: How long joining a Ray cluster may take before the sweep gives up, s.
-CONNECT_TIMEOUT_S = 15.0
-_NO_CLUSTER = "start one with `ray start --head`, or drop --address to start a local Ray"
-
-
-def ray_host_port(address: str) -> tuple[str, int] | None:
-    """``(host, port)`` of a Ray address (``host:port``, ``ray://host:port``);
-    ``None`` for ``"auto"`` / ``"local"`` (found by Ray itself).
-
-    Raises:
-        ValueError: not of that form.
-    """
-    text = address.strip()
-    if text in ("auto", "local"):
-        return None
-    text = text.split("://", 1)[-1]
-    host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"--address {address!r}: expected host:port, ray://host:port or auto")
-    return host.strip("[]"), int(port)
-
-
-def probe(address: str, timeout_s: float) -> None:
-    """Raise ``ValueError`` unless something accepts a TCP connection at ``address``."""
-    hp = ray_host_port(address)
-    if hp is None:
-        return
-    try:
-        with socket.create_connection(hp, timeout=timeout_s):
-            pass
-    except OSError as exc:
-        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
-        raise ValueError(f"--address {address}: no Ray cluster answers there ({why}, "
-                         f"waited up to {timeout_s:g} s); {_NO_CLUSTER}") from None
-
-
 def _init_with_timeout(ray, timeout_s: float, **kwargs) -> None:
     """``ray.init(**kwargs)``, giving up after ``timeout_s`` (it can wait far longer)."""
     failure: list[BaseException] = []
@@ -86,7 +50,7 @@ def _init_with_timeout(ray, timeout_s: float, **kwargs) -> None:
     thread.join(timeout_s)
     if thread.is_alive():
         raise ValueError(f"--address {kwargs.get('address')}: Ray did not connect within {timeout_s:g} s; "
-                         f"{_NO_CLUSTER} (or raise --connect-timeout)")
+                         f"{NO_CLUSTER} (or raise --connect-timeout)")
     if failure:
         exc = failure[0]
         if isinstance(exc, (ConnectionError, TimeoutError, RuntimeError)):
