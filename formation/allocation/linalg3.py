@@ -12,16 +12,20 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 
-def gram_products(a: jnp.ndarray) -> jnp.ndarray:
+def gram_products(a: jnp.ndarray) -> tuple:
     """Upper triangle of ``a_k a_k'`` for every column, for assembling ``A D A'``.
 
     Args:
         a: ``(3, N, ...)`` matrix (batch trailing).
 
     Returns:
-        ``(6, N, ...)``: rows ``00, 01, 02, 11, 12, 22``.
+        Six ``(N, ...)`` arrays: entries ``00, 01, 02, 11, 12, 22``. Separate
+        arrays, not one stacked ``(6, N, ...)`` buffer: at a few problems that
+        buffer alone keeps XLA:CPU from running the solve's branch on one
+        thread (its 512-byte rule; ``docs/performance.md``).
     """
-    return jnp.stack([a[0] * a[0], a[0] * a[1], a[0] * a[2], a[1] * a[1], a[1] * a[2], a[2] * a[2]])
+    a0, a1, a2 = a[0], a[1], a[2]
+    return a0 * a0, a0 * a1, a0 * a2, a1 * a1, a1 * a2, a2 * a2
 
 
 def cholesky_solve3(h: tuple, r: tuple) -> tuple:

@@ -49,7 +49,7 @@ from jaxtyping import Array, ArrayLike, Float
 from formation.allocation.batching import all0, chunked, from_internal, max0, norm0, sum0, to_internal
 from formation.allocation.defaults import DEFAULTS, MIN_TORQUE_ARM_M, PAPER_FAST_F64, default_schedule, default_weights
 from formation.allocation.dual_newton import dual_newton, proximal_model
-from formation.allocation.linalg3 import cholesky_solve3
+from formation.allocation.linalg3 import cholesky_solve3, gram_products
 from formation.allocation.result import AllocationResult
 from formation.params import ThrusterParams
 from formation.thrusters import nominal_wrench_matrix
@@ -277,12 +277,8 @@ def _certified(a_n, beta, x_n, lo, hi, tolerance):
 def _pinv_guess(a_n, beta):
     """``2 (A A')^-1 b``: the pseudo-inverse dual, doubled because about half the
     thrusters of a push-only layout clip to zero (``docs/allocation.md``)."""
-    # The six entries summed one by one over the columns (the same adds in the
-    # same order as summing the stacked (6, N, ...) gram_products): no (6, N, B)
-    # buffer, which at a few problems keeps XLA:CPU from running the solve's
-    # branch on one thread (its 512-byte rule).
-    a0, a1, a2 = a_n[0], a_n[1], a_n[2]
-    h = [sum0(p) for p in (a0 * a0, a0 * a1, a0 * a2, a1 * a1, a1 * a2, a2 * a2)]
+    # The six entries summed one by one over the columns: no (6, N, B) buffer.
+    h = [sum0(p) for p in gram_products(a_n)]
     eps = jnp.finfo(a_n.dtype).eps
     scale = (h[0] + h[3] + h[5]) * eps
     h = (h[0] + scale, h[1], h[2], h[3] + scale, h[4], h[5] + scale)
