@@ -132,8 +132,10 @@ def ray_host_port(address: str) -> tuple[str, int] | None:
     return host.strip("[]"), int(port)
 
 
-def probe(address: str, timeout_s: float) -> None:
-    """Raise ``ValueError`` unless something accepts a TCP connection at ``address``."""
+def probe(address: str, timeout_s: float | None = None) -> None:
+    """Raise ``ValueError`` unless something accepts a TCP connection at
+    ``address`` within ``timeout_s`` (default :data:`CONNECT_TIMEOUT_S`)."""
+    timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
     hp = ray_host_port(address)
     if hp is None:
         return

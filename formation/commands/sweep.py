@@ -68,4 +68,4 @@ def check(args) -> None:
     if args.rerun and args.record_run is None:
         raise ValueError("--rerun needs --record-run I")
     if args.backend == "ray" and args.address:
-        probe(args.address, CONNECT_TIMEOUT_S if args.connect_timeout is None else args.connect_timeout)
+        probe(args.address, args.connect_timeout)

@@ -152,7 +152,7 @@ def check_backend(name: str, address: str | None = None, connect_timeout_s: floa
     if name == "local" and address:
         raise ValueError("--address needs --backend ray")
     if name == "ray" and address:  # an address with nothing behind it fails here, before any file is made
-        probe(address, CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s)
+        probe(address, connect_timeout_s)
     if name == "ray":
         try:
             import ray  # noqa: F401
