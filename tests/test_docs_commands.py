@@ -184,7 +184,7 @@ def test_tested_versions_are_the_bounds_in_pyproject():
     deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
     spec = {re.split(r"[<>=!~ \[]", d, maxsplit=1)[0]: d for d in deps}
     page = (REPO / "docs" / "index.md").read_text(encoding="utf-8")
-    for name in ("jax", "rerun-sdk", "pettingzoo", "gymnasium"):
+    for name in ("jax", "rerun-sdk", "pettingzoo", "gymnasium", "ml_dtypes"):
         rng = spec[name][len(name):]
         assert "<" in rng, f"{name} has no upper bound in pyproject.toml"
         assert f"| `{name}` | `{rng}` |" in page, f"docs/index.md does not state {name}{rng}"
