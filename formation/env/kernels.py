@@ -14,12 +14,21 @@ Promises:
 * Both programs do ``k, use = split(k)`` on the adapter's key, so the
   adapter's trajectory equals the functional env's driven by those ``use``
   keys.
+* :func:`prepare_first_step` (the adapter's first ``reset``) readies both
+  programs' jit caches with the step's executable loaded (or compiled) on a
+  worker thread while ``reset``'s lowers and loads: the same programs, called
+  the same way after it; :func:`wait_step` joins it before the first step.
+* :func:`host_key` is ``jax.random.PRNGKey(seed)`` made on the host (the same
+  two words), so a seed costs no device program.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import os
+import weakref
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import jax
 import jax.numpy as jnp
@@ -28,6 +37,7 @@ import numpy as np
 from formation.env import actions as act_mod
 from formation.env.functional import FormationEnv
 from formation.env.packing import Packer
+from formation.env.params import host_params
 
 #: Scalar entries of ``info`` the adapter passes on to every agent's info dict.
 COMMON_INFO = ("phase", "phase_succeeded", "phase_failed", "success", "failure")
@@ -175,8 +185,9 @@ def substep_chunk(world_params) -> int:
 @functools.lru_cache(maxsize=32)
 def params_packer(core: FormationEnv) -> Packer:
     """The packed layout of ``core``'s :class:`~formation.env.params.EnvParams`
-    (every leaf a scalar: one buffer per dtype), as :func:`kernels`' step takes them."""
-    return Packer(core.default_params())
+    (every leaf a scalar: one buffer per dtype), as :func:`kernels`' step takes them
+    (read off host defaults: the shapes and dtypes are those of ``core.default_params()``)."""
+    return Packer(host_params(core.config, None))
 
 
 def pack_params(core: FormationEnv, params) -> tuple:
@@ -192,6 +203,81 @@ def state_kernel(core: FormationEnv):
     _, example = jax.eval_shape(core.reset, jax.random.PRNGKey(0))
     packer = Packer(example)
     return jax.jit(lambda buffers: core.state_vector(packer.unpack(buffers)), compiler_options=compiler_options())
+
+
+#: Seeds below this are made on the host by :func:`host_key` (any other goes to JAX).
+HOST_SEED_LIMIT = 2**31
+
+
+def host_key(seed: int):
+    """``jax.random.PRNGKey(seed)`` as a host uint32 array, equal word for word:
+    JAX's threefry seeding is ``[seed >> 32, seed & 0xFFFFFFFF]``, which is
+    ``[0, seed]`` for ``0 <= seed < 2**31``. No device op (``PRNGKey``'s first
+    call compiles two small programs: about 0.1 s of a first start). Other
+    seeds, and a PRNG other than the default threefry keys, go to JAX."""
+    seed = int(seed)
+    if 0 <= seed < HOST_SEED_LIMIT and jax.config.jax_default_prng_impl == "threefry2x32" and not jax.config.jax_enable_custom_prng:
+        return np.array([0, seed], np.uint32)
+    return jax.random.PRNGKey(seed)
+
+
+#: The worker thread that loads (or compiles) a step's executable, per process
+#: (a forked child gets its own: the parent's thread does not exist there).
+_WORKER: tuple[int, ThreadPoolExecutor] | None = None
+#: Step programs being readied: ``step_fn -> (pid, Future)``.
+_READYING: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _worker() -> ThreadPoolExecutor:
+    global _WORKER
+    if _WORKER is None or _WORKER[0] != os.getpid():
+        _WORKER = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="formation-load"))
+    return _WORKER[1]
+
+
+def prepare_first_step(reset_fn, step_fn, key, params, command, params_buffers) -> Future | None:
+    """Ready :func:`kernels`' ``reset`` and ``step`` for their first calls with
+    these arguments (``command`` and ``params_buffers`` as the step will get
+    them), overlapping what can run at the same time: ``reset`` is traced here
+    (its trace gives the packed layout), the step traced and lowered, then the
+    step's executable loaded from the persistent cache (or compiled) on a
+    worker thread while ``reset``'s program is lowered and loaded here (XLA
+    releases the GIL while it loads and compiles). jit's own caches keep the
+    results, so the calls that follow neither trace nor lower again
+    (``tests/env/test_params.py`` counts the traces).
+
+    Returns the step's future for :func:`wait_step`, or ``None`` when the step
+    was readied or called before in this process. Nothing raised here
+    propagates: a failing program fails again, with its own error, when it
+    is called."""
+    if getattr(step_fn, "_cache_size", lambda: 0)() or _pending(step_fn) is not None:
+        return _pending(step_fn)
+    try:
+        traced = reset_fn.trace(key, params)
+        plain = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype)
+        key_s, buffers_s, _ = traced.out_info
+        lowered = step_fn.trace(plain(key_s), jax.tree.map(plain, buffers_s), plain(command), jax.tree.map(plain, params_buffers)).lower()
+    except Exception:  # noqa: BLE001 - the real call raises it with its own traceback
+        return None
+    future = _worker().submit(lowered.compile)
+    _READYING[step_fn] = (os.getpid(), future)
+    try:
+        traced.lower().compile()
+    except Exception:  # noqa: BLE001 - as above
+        pass
+    return future
+
+
+def _pending(step_fn) -> Future | None:
+    entry = _READYING.get(step_fn)
+    return entry[1] if entry is not None and entry[0] == os.getpid() else None
+
+
+def wait_step(future: Future | None) -> None:
+    """Wait for :func:`prepare_first_step`'s worker (its errors are left to
+    the step's own call)."""
+    if future is not None:
+        future.exception()
 
 
 def compiler_options() -> dict | None:

@@ -26,7 +26,10 @@ Promises:
   or are truncated (the scenario's duration, ``max_cycles``) get their last
   observation, reward and flag, and leave ``agents`` on that step.
 * ``reset(seed=s)`` restarts the key stream from ``s`` (and seeds the action
-  spaces); ``reset()`` continues it. The same seed and actions give the same
+  spaces); ``reset()`` continues it. A process's first ``reset`` also readies
+  the step's program (:func:`formation.env.kernels.prepare_first_step`: its
+  executable loads on a worker thread while reset's does), so the first
+  ``step`` starts at once. The same seed and actions give the same
   trajectory, equal to the functional env's driven by the keys that
   :func:`formation.env.kernels.kernels` describes.
 * ``render_mode="rgb_array"``: ``render()`` returns an ``(H, W, 3)`` uint8
@@ -52,13 +55,16 @@ from formation.env.kernels import (
     AGENT_INFO,
     COMMON_INFO,
     Command,
+    host_key,
     kernels,
     pack_params,
+    prepare_first_step,
     state_kernel,
     unflatten_outputs,
+    wait_step,
 )
 from formation.env.live import log_live
-from formation.env.params import EnvParams, as_params
+from formation.env.params import EnvParams, host_params
 from formation.thrusters import motion_masks
 
 __all__ = ["AGENT_INFO", "COMMON_INFO", "FormationParallelEnv", "kernels", "parallel_env", "state_kernel", "unflatten_outputs"]
@@ -135,7 +141,8 @@ class FormationParallelEnv(ParallelEnv):
         self._command = Command(a, n)
         self._empty_command = self._command.empty(use_wrench=self._mode == "wrench")
         self._obs_size = self.fenv.obs_size
-        self._key = jax.random.PRNGKey(0)
+        self._key = host_key(0)
+        self._first_step = None  # kernels.prepare_first_step's worker, until the first step
         self._state = None
         self._cycles = 0
         self._logger = None
@@ -169,8 +176,8 @@ class FormationParallelEnv(ParallelEnv):
         """``params`` (``None``, a dict of changes or an ``EnvParams``) as the
         kernels' ``EnvParams``: the default's structure, its dtype, every leaf
         a scalar (so a new value never changes the traced signature;
-        :func:`formation.env.params.as_params`)."""
-        return as_params(self._core.config, params)
+        :func:`formation.env.params.host_params`: NumPy scalars, no device op)."""
+        return host_params(self._core.config, params)
 
     # --- spaces ---------------------------------------------------------------
     def _make_action_space(self):
@@ -213,9 +220,11 @@ class FormationParallelEnv(ParallelEnv):
         if options and "params" in options:
             self.params = options["params"]
         if seed is not None:
-            self._key = jax.random.PRNGKey(seed)
+            self._key = host_key(seed)
             for i, a in enumerate(self.possible_agents):
                 self._act_spaces[a].seed(seed + i)
+        # A first start readies the step's program while reset's loads (docs/performance.md).
+        self._first_step = prepare_first_step(self._reset_fn, self._step_fn, self._key, self.params, self._empty_command, self._params_buffers)
         self._key, self._state, obs = self._reset_fn(self._key, self.params)
         self.agents = list(self.possible_agents)
         self._cycles = 0
@@ -254,6 +263,9 @@ class FormationParallelEnv(ParallelEnv):
                 if a in playing and not np.isfinite(rows[index[a]]).all():
                     act_mod.check_host_action(a, mode, act, spaces_[a])
         prev = self.host() if self.render_mode == "human" else None
+        if self._first_step is not None:
+            wait_step(self._first_step)
+            self._first_step = None
         self._key, self._state, flat = self._step_fn(self._key, self._state, command, self._params_buffers)
         self._cycles += 1
         obs, rew, term, trunc, per_agent, common = unflatten_outputs(np.array(flat), len(self.possible_agents), self._obs_size)

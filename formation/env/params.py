@@ -11,7 +11,8 @@ Promises:
   and scenario as arrays: passing it (or ``None``) flies exactly as before.
 * :func:`as_params` turns ``None``, a dict of changes or an ``EnvParams``
   into the kernels' ``EnvParams`` (the env's dtype; scalar leaves, or one per
-  environment for a batched kernel), with a ``ValueError`` naming a bad leaf.
+  environment for a batched kernel), with a ``ValueError`` naming a bad leaf;
+  :func:`host_params` does the same on the host (NumPy scalar leaves, equal values).
 * :func:`sample_run` is :func:`formation.scenario.sample` with the dispersion
   and noise scales applied: at scale 1 every draw is bit-identical to
   ``sample``'s (the scale enters as ``v + (s - 1) (v - nominal)``); a scaled
@@ -26,6 +27,7 @@ import re
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.tree_util import keystr, tree_leaves_with_path
 
 from formation.env.config import EnvConfig, RewardConfig
@@ -93,23 +95,30 @@ class EnvParams:
     thrust_noise: jnp.ndarray
 
 
-def reward_weights(reward: RewardConfig, dtype=jnp.float32) -> RewardWeights:
-    """:class:`RewardWeights` of a static :class:`RewardConfig`."""
-    return RewardWeights(**{f.name: jnp.asarray(getattr(reward, f.name), dtype) for f in dataclasses.fields(RewardConfig)})
+def reward_weights(reward: RewardConfig, dtype=jnp.float32, asarray=jnp.asarray) -> RewardWeights:
+    """:class:`RewardWeights` of a static :class:`RewardConfig` (``asarray``:
+    ``jnp.asarray``, or ``np.asarray`` for host leaves)."""
+    return RewardWeights(**{f.name: asarray(getattr(reward, f.name), dtype) for f in dataclasses.fields(RewardConfig)})
 
 
 def default_params(config: EnvConfig = EnvConfig(), **changes) -> EnvParams:
     """The parameters that fly as the static configuration says (scales 1),
     with ``changes`` (field name -> value; reward weights by name too)."""
+    return _default_params(config, changes, jnp.asarray)
+
+
+def _default_params(config: EnvConfig, changes: dict, asarray) -> EnvParams:
     dtype = jnp.dtype(config.dtype)
+    if asarray is np.asarray:  # the dtype JAX would give the leaves (float32 without x64)
+        dtype = jax.dtypes.canonicalize_dtype(dtype)
     reward_names = {f.name for f in dataclasses.fields(RewardConfig)}
     top = {f.name for f in dataclasses.fields(EnvParams)} - {"reward"}
     bad = set(changes) - reward_names - top
     if bad:
         raise ValueError(f"unknown env parameters {sorted(bad)}; known: {sorted(top | reward_names)}")
-    reward = reward_weights(config.reward, dtype)
-    reward = reward.replace(**{k: jnp.asarray(v, dtype) for k, v in changes.items() if k in reward_names})
-    scales = {k: jnp.asarray(changes.get(k, 1.0), dtype) for k in top}
+    reward = reward_weights(config.reward, dtype, asarray)
+    reward = reward.replace(**{k: asarray(v, dtype) for k, v in changes.items() if k in reward_names})
+    scales = {k: asarray(changes.get(k, 1.0), dtype) for k in top}
     return EnvParams(reward=reward, **scales)
 
 
@@ -148,17 +157,34 @@ def as_params(config: EnvConfig, params, n_envs: int | None = None) -> EnvParams
     ``n_envs`` (a scalar leaf is shared by every environment, an ``(n_envs,)``
     one is per environment), so the kernel's traced signature never changes;
     without it every leaf must be a scalar."""
+    params = _checked(config, params, n_envs, jnp.asarray)
+    dtype = jnp.dtype(config.dtype)
+    shape = () if n_envs is None else (n_envs,)
+    return jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x, dtype), shape), params)
+
+
+def host_params(config: EnvConfig, params) -> EnvParams:
+    """:func:`as_params` without ``n_envs``, on the host: the same checks and
+    values, every leaf a NumPy scalar of the dtype JAX would give it. No
+    device op runs (the PettingZoo adapter's constructor: an eager JAX op
+    compiles a small program the first time, about 0.05-0.1 s each)."""
+    params = _checked(config, params, None, np.asarray)
+    dtype = jax.dtypes.canonicalize_dtype(jnp.dtype(config.dtype))
+    return jax.tree.map(lambda x: np.asarray(x).astype(dtype, copy=False), params)
+
+
+def _checked(config: EnvConfig, params, n_envs: int | None, asarray) -> EnvParams:
+    """``params`` (``None``, a dict of changes or an ``EnvParams``) as an
+    ``EnvParams`` (defaults' leaves made with ``asarray``), every leaf's shape checked."""
     if params is None:
-        params = default_params(config)
+        params = _default_params(config, {}, asarray)
     elif isinstance(params, dict):
-        params = default_params(config, **params)
+        params = _default_params(config, params, asarray)
     elif not isinstance(params, EnvParams):
         raise TypeError(f"params must be None, a dict of changes or an EnvParams, got {type(params).__name__}")
-    dtype = jnp.dtype(config.dtype)
     allowed = [()] if n_envs is None else [(), (n_envs,)]
     for path, leaf in tree_leaves_with_path(params):
         if jnp.shape(leaf) not in allowed:
             want = "a scalar" if n_envs is None else f"a scalar or of shape ({n_envs},) (one per environment)"
             raise ValueError(f"params{keystr(path)} must be {want}, got shape {jnp.shape(leaf)}")
-    shape = () if n_envs is None else (n_envs,)
-    return jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x, dtype), shape), params)
+    return params

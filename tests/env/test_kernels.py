@@ -17,10 +17,12 @@ from formation.env.kernels import (
     AGENT_INFO,
     COMMON_INFO,
     Command,
+    host_key,
     pack_params,
     params_packer,
     unflatten_outputs,
 )
+from formation.env.params import as_params, host_params
 
 
 def test_command_rows_are_what_the_kernel_splits():
@@ -44,6 +46,38 @@ def test_params_survive_their_packing():
     for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(params), jax.tree.leaves(back)):
         assert np.asarray(a).dtype == np.asarray(b).dtype, jax.tree_util.keystr(path)
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=jax.tree_util.keystr(path))
+
+
+def test_host_key_is_prngkey():
+    for seed in (0, 1, 11, 12_345, 2**31 - 1):
+        key = host_key(seed)
+        assert isinstance(key, np.ndarray) and key.dtype == np.uint32
+        np.testing.assert_array_equal(key, np.asarray(jax.random.PRNGKey(seed)))
+    assert not isinstance(host_key(2**31), np.ndarray)  # beyond the host rule: JAX's own
+
+
+@pytest.mark.parametrize("params", [None, {"air_cost_per_g": 2.5, "initial_dispersion": 0.0}])
+def test_host_params_equal_as_params(params):
+    config = make_config(action_mode="duty")
+    host, device = host_params(config, params), as_params(config, params)
+    assert jax.tree.structure(host) == jax.tree.structure(device)
+    for (path, h), d in zip(jax.tree_util.tree_leaves_with_path(host), jax.tree.leaves(device)):
+        assert isinstance(h, np.ndarray) and h.dtype == d.dtype and h.shape == d.shape == (), jax.tree_util.keystr(path)
+        np.testing.assert_array_equal(h, np.asarray(d), err_msg=jax.tree_util.keystr(path))
+    with pytest.raises(ValueError, match="unknown env parameters"):
+        host_params(config, {"air_cost": 1.0})
+
+
+def test_first_step_worker_of_another_process_is_not_waited_for(monkeypatch):
+    """A forked child inherits the registry but not the parent's worker thread."""
+    import os
+    from concurrent.futures import Future
+
+    from formation.env import kernels
+
+    step_fn = jax.jit(lambda x: x)
+    monkeypatch.setitem(kernels._READYING, step_fn, (os.getpid() + 1, Future()))  # never done
+    assert kernels._pending(step_fn) is None
 
 
 def test_outputs_split_by_agent():
