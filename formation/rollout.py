@@ -69,12 +69,15 @@ state at ``t = 0``.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from formation import air as air_model
 from formation import pipeline
+from formation.allocation.primitive import batched_trace
 from formation.pytree import where_tree
 from formation.scenario import Scenario, sample
 from formation.shapes import Key, RunKeys
@@ -271,6 +274,15 @@ def rollout_batch(scenario: Scenario, keys: RunKeys, *, dtype=jnp.float32) -> di
     return jax.vmap(lambda wp, ws0, run, c: _finish(scenario, wp, ws0, run, c, None))(wp, ws0, run, c)
 
 
+def _traced_batch(scenario: Scenario, keys: RunKeys, *, dtype) -> dict:
+    """:func:`rollout_batch` with the allocator traced once at the batch's shape
+    (``formation.allocation.primitive.batched_trace``), not per problem and then
+    batched by each ``vmap``: 2 s less of a warm sweep's trace, the rows bit for
+    bit the same (``docs/performance.md``, "Monte Carlo")."""
+    with batched_trace():
+        return rollout_batch(scenario, keys, dtype=dtype)
+
+
 _COMPILED: dict = {}
 
 
@@ -283,7 +295,7 @@ def compiled(scenario: Scenario, *, record: bool = False, dtype=jnp.float32):
         if record:
             _COMPILED[k] = jax.jit(jax.vmap(lambda key: rollout(scenario, key, record=True, dtype=dtype)))
         else:
-            _COMPILED[k] = jax.jit(lambda keys: rollout_batch(scenario, keys, dtype=dtype))
+            _COMPILED[k] = jax.jit(functools.partial(_traced_batch, scenario, dtype=dtype))
     return _COMPILED[k]
 
 

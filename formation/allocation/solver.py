@@ -50,6 +50,7 @@ from formation.allocation.batching import all0, chunked, from_internal, max0, no
 from formation.allocation.defaults import DEFAULTS, MIN_TORQUE_ARM_M, PAPER_FAST_F64, default_schedule, default_weights
 from formation.allocation.dual_newton import dual_newton, proximal_model
 from formation.allocation.linalg3 import cholesky_solve3, gram_products
+from formation.allocation.primitive import in_batched_trace, solve_traced
 from formation.allocation.result import AllocationResult
 from formation.params import ThrusterParams
 from formation.thrusters import nominal_wrench_matrix
@@ -149,8 +150,14 @@ def solve(
     # _solve would trace it into a program of its own, then batch that
     # program once per vmap level; called plainly, the same operations are
     # batched as they are traced (the sweep's trace: measured in docs/sweeps.md).
-    solve_fn = _solve.__wrapped__ if _any_tracer(a, b, lb, ub, weights, dual0) else _solve
-    return solve_fn(a, b, lb, ub, weights=weights, dual0=dual0, iterations=iterations, first=first, inner=inner, rho=rho, tolerance=tolerance, max_demand=max_demand, settle_tol=settle_tol, searched=searched, track_iterations=track_iterations, chunk=chunk)
+    # Inside primitive.batched_trace (the sweep's chunk program) it is one
+    # primitive instead, traced once at the whole batch's shape when lowered.
+    options = dict(iterations=iterations, first=first, inner=inner, rho=rho, tolerance=tolerance, max_demand=max_demand, settle_tol=settle_tol, searched=searched, track_iterations=track_iterations, chunk=chunk)
+    if not _any_tracer(a, b, lb, ub, weights, dual0):
+        return _solve(a, b, lb, ub, weights=weights, dual0=dual0, **options)
+    if in_batched_trace():
+        return solve_traced(_solve, a, b, lb, ub, weights, dual0, options)
+    return _solve.__wrapped__(a, b, lb, ub, weights=weights, dual0=dual0, **options)
 
 
 @functools.partial(jax.jit, static_argnames=("iterations", "first", "inner", "rho", "tolerance", "max_demand", "settle_tol", "searched", "track_iterations", "chunk"))
