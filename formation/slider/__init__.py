@@ -199,11 +199,12 @@ def control_step(
     body = body_of(params, accel_inertial_m_s2)
 
     def one(carry, xs):
-        carry, supply, used = flight_substep(params, body, carry, xs)
+        xs, index = xs
+        carry, supply, used = flight_substep(params, body, carry, xs, index=index)
         return carry, (supply, used)
 
     init = FlightCarry(kin=kinematics_of(slider.state, slider.pose_residual), air=slider.air, grounded=slider.grounded)
-    carry, (supply, used) = jax.lax.scan(one, init, drive)
+    carry, (supply, used) = jax.lax.scan(one, init, (drive, jnp.arange(timing.substeps_per_control, dtype=jnp.int32)))
     state, residual = state_of(carry.kin)
     open_f = is_open.astype(per_open.dtype)
     summary = StepSummary(

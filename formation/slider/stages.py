@@ -21,6 +21,8 @@ Promises:
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
@@ -29,6 +31,7 @@ from formation import air as air_model
 from formation import dynamics
 from formation.params import SliderParams
 from formation.pytree import pytree_dataclass
+from formation.slider.buffered import buffered
 from formation.thrusters import actual_wrench_matrix
 
 
@@ -204,8 +207,17 @@ def _select(mask, new, old):
     return jax.tree.map(lambda n, o: jnp.where(mask, n, o), new, old)
 
 
+def _rk4(dt_s, c, s, vx, vy, r, supply, fx, fy, tau, inv_mass, inv_inertia, gx, gy):
+    """RK4 of a substep at its supply (:func:`formation.dynamics.rk4_inertial`)."""
+    return dynamics.rk4_inertial(c, s, vx, vy, r, supply * fx, supply * fy, supply * tau, inv_mass, inv_inertia, gx, gy, dt_s)
+
+
+def _air(dt_s, state, air, thrust_full_n):
+    return air_model.substep(state, air, thrust_full_n, dt_s)
+
+
 def flight_substep(
-    params: SliderParams, body: Body, carry: FlightCarry, drive: Drive, active=None
+    params: SliderParams, body: Body, carry: FlightCarry, drive: Drive, active=None, index=None
 ) -> tuple[FlightCarry, jnp.ndarray, jnp.ndarray]:
     """One substep of the sliders' own physics (no contacts, no edges).
 
@@ -217,6 +229,10 @@ def flight_substep(
         drive: this substep's slice of :func:`drive_of` (batch shape ``B``).
         active: optional bool ``B``; inactive (lost) sliders are frozen and
             draw no air.
+        index: optional unbatched int32, the substep's index in its loop:
+            under a large ``vmap`` the air step and RK4 then run into
+            buffers of their own (:func:`formation.slider.buffered.buffered`:
+            the same values to float32 rounding, about 1.2x at 4,096 x 4).
 
     Returns:
         ``(carry, supply, used_kg)``: the state after the substep, the thrust
@@ -225,11 +241,12 @@ def flight_substep(
     """
     dt = params.timing.substep_dt_s
     k = carry.kin
-    new_air, air_step = air_model.substep(carry.air, params.air, drive.thrust_n, dt)
+    new_air, air_step = buffered(functools.partial(_air, dt), index, carry.air, params.air, drive.thrust_n)
     supply = air_step.supply_factor
-    dx, dy, dth, vx, vy, r, c, s = dynamics.rk4_inertial(
-        k.cos, k.sin, k.vx, k.vy, k.r, supply * drive.fx, supply * drive.fy, supply * drive.tau,
-        body.inv_mass, body.inv_inertia, body.gx, body.gy, dt,
+    dx, dy, dth, vx, vy, r, c, s = buffered(
+        functools.partial(_rk4, dt), index,
+        k.cos, k.sin, k.vx, k.vy, k.r, supply, drive.fx, drive.fy, drive.tau,
+        body.inv_mass, body.inv_inertia, body.gx, body.gy,
     )  # fmt: skip
     x, x_lo = dynamics.compensated_add(k.x, k.x_lo, dx)
     y, y_lo = dynamics.compensated_add(k.y, k.y_lo, dy)

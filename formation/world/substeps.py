@@ -162,6 +162,12 @@ def _scan(one, init, xs, chunk: int):
     return carry, jax.tree.map(lambda y: y.reshape((s,) + y.shape[2:]), ys)
 
 
+def _indexed(drive):
+    """The loop's inputs: each substep's drive and its unbatched index (the
+    flight substep's buffered stages branch on it, ``formation.slider.buffered``)."""
+    return drive, jnp.arange(jax.tree.leaves(drive)[0].shape[0], dtype=jnp.int32)
+
+
 def _pattern_sums(is_open, ys, dtype, trace: bool):
     """The step's per-valve sums over its substeps, ``(A, N)`` each: the
     substeps each valve was open in while its slider was not lost, and the
@@ -202,8 +208,9 @@ def full_substeps(operand, consts):
     a = params.n_agents
 
     def one(carry: WorldCarry, xs):
+        xs, index = xs
         alive = ~carry.lost  # at the substep's start
-        flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=~carry.lost)
+        flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=~carry.lost, index=index)
         if a > 1:
             # The weld (docking latches), right after the flight substep; only
             # when some slider is latched (under vmap: some environment's).
@@ -220,7 +227,7 @@ def full_substeps(operand, consts):
             ys["state"] = slider_model.state_of(kin)[0]
         return carry, ys
 
-    carry, ys = _scan(one, init, drive, params.substep_chunk)
+    carry, ys = _scan(one, init, _indexed(drive), params.substep_chunk)
     return carry, _pattern_sums(is_open, ys, coef.dtype, params.trace_substeps)
 
 
@@ -238,7 +245,8 @@ def free_substeps(operand, consts):
     both = active[:, None] & active[None, :] & (group[:, None] != group[None, :])
 
     def one(carry: WorldCarry, xs):
-        flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=active)
+        xs, index = xs
+        flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=active, index=index)
         carry = carry.replace(flight=flight, used_kg=carry.used_kg + used)
         if track:
             # As the full loop's contact gate records it (the same expression).
@@ -249,5 +257,5 @@ def free_substeps(operand, consts):
             ys["state"] = slider_model.state_of(flight.kin)[0]
         return carry, ys
 
-    carry, ys = _scan(one, init, drive, params.substep_chunk)
+    carry, ys = _scan(one, init, _indexed(drive), params.substep_chunk)
     return carry, _pattern_sums(is_open, ys, coef.dtype, params.trace_substeps)

@@ -1,0 +1,84 @@
+"""A stage of the substep whose results, under a large ``vmap``, are computed
+once into buffers of their own instead of re-evaluated by every consumer.
+
+Promises:
+
+* :func:`buffered` ``(fn, index, *args)`` is ``fn(*args)``. Under ``vmap``
+  over a batch of at least :data:`BUFFER_MIN_SLIDERS` elements (sliders, all
+  environments together), with ``index`` given and unbatched, ``fn`` runs
+  inside a conditional on ``index`` whose two branches are both ``fn``: the
+  same operations, whose results XLA must then write to the conditional's
+  output buffers. The values agree with the plain call's to float32 rounding
+  (not bit for bit: XLA:CPU contracts products and sums into fused
+  multiply-adds within a fusion, so a new fusion boundary moves the last bit).
+* Below the threshold, without ``index``, or without ``vmap``: ``fn(*args)``,
+  the same program as before. Derivatives are the plain call's (forward and
+  reverse).
+
+Why (``docs/performance.md``, "The world step"): XLA:CPU emits one loop
+fusion per output of the substep's loop body, and each fusion re-evaluates
+every operation its output needs. The compensated pose sums, the grounding
+and freezing selects, the edges and the contact gate each re-evaluated the
+RK4 increments and the air step: the substep loop's fusions held about
+1,300 operations where about 300 are distinct.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+
+#: Smallest ``vmap`` batch (elements of the largest batched operand) whose
+#: stages run into buffers of their own (:func:`buffered`). DESIGN: measured
+#: in CPU time, one process, alternated (``docs/performance.md``, "The world
+#: step"): the world at 4,096 x 4 1.18x, 256 x 4 1.09-1.17x; at 64 x 4 the
+#: noise (two runs of the same program 1.5x apart) hid any effect, and small
+#: batches (the PettingZoo step) pay two conditionals' thunks per substep,
+#: so they keep the plain program (and its results bit for bit).
+BUFFER_MIN_SLIDERS = 1024
+
+
+def buffered(fn, index, *args):
+    """``fn(*args)``, its results in buffers of their own under a large
+    ``vmap`` (module docstring). ``fn`` must not close over traced values;
+    ``index`` is the substep's unbatched int32 index in its loop, or None."""
+    if index is None:
+        return fn(*args)
+    return _buffered(fn, index, *args)
+
+
+def _size(v) -> int:
+    size = 1
+    for d in v.shape:
+        size *= d
+    return size
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _buffered(fn, index, *args):
+    @jax.custom_batching.custom_vmap
+    def staged(index, *args):
+        return fn(*args)
+
+    @staged.def_vmap
+    def _rule(axis_size, in_batched, index, *args):
+        index_batched, args_batched = in_batched[0], in_batched[1:]
+        axes = jax.tree.map(lambda b: 0 if b else None, args_batched)
+        whole = jax.vmap(fn, in_axes=axes, axis_size=axis_size)
+        batched = [v for v, b in zip(jax.tree.leaves(args), jax.tree.leaves(args_batched)) if b]
+        size = max((_size(v) for v in batched), default=0)
+        if index_batched or size < BUFFER_MIN_SLIDERS:
+            out = whole(*args)
+        else:
+            # Both branches are fn: which one runs does not matter, only that
+            # XLA cannot fold the choice (the index is a loop's counter).
+            out = jax.lax.cond(index % 2 == 0, whole, whole, *args)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return staged(index, *args)
+
+
+@_buffered.defjvp
+def _buffered_jvp(fn, primals, tangents):
+    return jax.jvp(fn, primals[1:], tangents[1:])
