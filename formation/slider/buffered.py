@@ -32,11 +32,12 @@ import jax
 #: Smallest ``vmap`` batch (elements of the largest batched operand) whose
 #: stages run into buffers of their own (:func:`buffered`). DESIGN: measured
 #: in CPU time, one process, alternated (``docs/performance.md``, "The world
-#: step"): the world at 4,096 x 4 1.18x, 256 x 4 1.09-1.17x; at 64 x 4 the
-#: noise (two runs of the same program 1.5x apart) hid any effect, and small
-#: batches (the PettingZoo step) pay two conditionals' thunks per substep,
-#: so they keep the plain program (and its results bit for bit).
-BUFFER_MIN_SLIDERS = 1024
+#: step"): the world at 4,096 x 4 1.17-1.2x, 256 x 4 1.09-1.17x. Set at the
+#: nozzle gate's ``formation.nozzle.GATE_MIN_SLIDERS``, not lower: a sweep's
+#: rows are bit for bit the same at every chunk size where they were measured
+#: (``docs/sweeps.md``: ``docking_v1`` at 125 to 1,000 runs of 2 sliders),
+#: and batches below both thresholds keep the plain program and its bits.
+BUFFER_MIN_SLIDERS = 4096
 
 
 def buffered(fn, index, *args):

@@ -21,7 +21,7 @@ pytestmark = pytest.mark.slow
 
 F32 = jnp.float32
 PARAMS = default_world_params(2, F32, size_m=(4.0, 4.0))
-N_ENVS = buffered.BUFFER_MIN_SLIDERS // 2  # 2 sliders a table: just on the threshold
+N_ENVS = buffered.BUFFER_MIN_SLIDERS // 2  # 2 sliders a table: on the threshold
 N_STEPS = 3
 # float32 rounding, a few ulps of a coordinate of a few metres (or of a
 # velocity of order 1 m/s) after N_STEPS x 50 substeps whose fusions round
@@ -58,7 +58,7 @@ def _run(state, command):
 def test_buffered_flight_agrees_with_the_plain_program(monkeypatch):
     rng = np.random.default_rng(0)
     colliding = np.zeros(N_ENVS, bool)
-    colliding[rng.choice(N_ENVS, 9, replace=False)] = True
+    colliding[rng.choice(N_ENVS, 30, replace=False)] = True
     state = _tables(rng, colliding)
     command = jnp.asarray(rng.uniform(0, 0.3, (N_ENVS, 2, 8)), F32)
     got, n_buffered = _run(state, command)
