@@ -17,6 +17,7 @@ Promises:
 
 from __future__ import annotations
 
+import gc
 import re
 import time
 
@@ -95,11 +96,21 @@ class ChunkRunner:
         keys = run_keys(self.spec.seed, np.zeros(self.batch, np.int64))
         stage = compiled(self.scenario, dtype=jnp.float32)
         times = {}
-        for name, advance in (("trace", lambda f: f.trace(keys)), ("lower", lambda t: t.lower()),
-                              ("compile", lambda lo: lo.compile())):
-            w, c = time.perf_counter(), time.process_time()
-            stage = advance(stage)
-            times[name] = (time.perf_counter() - w, time.process_time() - c)
+        # Python's cyclic collector runs many times over JAX's whole heap while
+        # the program is traced and lowered (millions of short-lived objects):
+        # off meanwhile, as the env's first step does (docs/performance.md,
+        # "Monte Carlo"), then back on as it was.
+        collecting = gc.isenabled()
+        gc.disable()
+        try:
+            for name, advance in (("trace", lambda f: f.trace(keys)), ("lower", lambda t: t.lower()),
+                                  ("compile", lambda lo: lo.compile())):
+                w, c = time.perf_counter(), time.process_time()
+                stage = advance(stage)
+                times[name] = (time.perf_counter() - w, time.process_time() - c)
+        finally:
+            if collecting:
+                gc.enable()
         return times
 
     def __call__(self, start: int, stop: int, *, record: bool = False) -> dict[str, np.ndarray]:
