@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from formation import gas, nozzle
+from formation.buffered import buffered
 from formation.nozzle import GATE_MIN_SLIDERS  # noqa: F401  (re-exported)
 from formation.params import AirParams
 from formation.pytree import pytree_dataclass
@@ -161,11 +162,17 @@ def initial_air(pressure_bar, air: AirParams) -> AirState:
     return _cached(m, jnp.zeros_like(m), t, air)
 
 
-def _cached(mass_kg, compensation_kg, temperature_k, air: AirParams, ratios=None) -> AirState:
-    """An AirState with its caches (pressure, nozzle ratios) filled in
-    (``ratios``: how, :func:`_nozzle_ratios` or the substep's gated form)."""
+def _pressure_bar(mass_kg, compensation_kg, temperature_k, air: AirParams):
     # max(): the inversion's rounding only; the draws keep the gas at or above ambient.
-    p = jnp.maximum(pressure_from_mass(mass_kg - compensation_kg, air, temperature_k), air.ambient_pressure_bar)
+    return jnp.maximum(pressure_from_mass(mass_kg - compensation_kg, air, temperature_k), air.ambient_pressure_bar)
+
+
+def _cached(mass_kg, compensation_kg, temperature_k, air: AirParams, ratios=None, index=None) -> AirState:
+    """An AirState with its caches (pressure, nozzle ratios) filled in
+    (``ratios``: how, :func:`_nozzle_ratios` or the substep's gated form;
+    ``index``: a substep's, whose pressure a large ``vmap`` then computes
+    once for its consumers, ``formation.buffered``)."""
+    p = buffered(_pressure_bar, index, mass_kg, compensation_kg, temperature_k, air)
     supply, flux = (ratios or _nozzle_ratios)(p, air)
     return AirState(
         mass_kg=mass_kg,
@@ -307,7 +314,7 @@ def _temperature_after(state: AirState, air: AirParams, drawn_kg, dt_s):
     return t + (heat_j - work_j) / (m * air.gas_cv_j_kg_k)
 
 
-def substep(state: AirState, air: AirParams, thrust_full_n, dt_s) -> tuple[AirState, AirStep]:
+def substep(state: AirState, air: AirParams, thrust_full_n, dt_s, index=None) -> tuple[AirState, AirStep]:
     """Advance one slider's air system by one propagation substep.
 
     The flows are those of the supply at the substep's start (explicit Euler,
@@ -323,6 +330,9 @@ def substep(state: AirState, air: AirParams, thrust_full_n, dt_s) -> tuple[AirSt
             of their thrust including hardware scale and noise; 0 when none is
             open.
         dt_s: the substep length, s.
+        index: optional unbatched int32, the substep's index in its loop
+            (``formation.buffered``: the new pressure computed once under a
+            large ``vmap``; the same values).
 
     Returns:
         The tank after the substep, and the :class:`AirStep`: the thrust scale
@@ -346,7 +356,7 @@ def substep(state: AirState, air: AirParams, thrust_full_n, dt_s) -> tuple[AirSt
         used = jnp.clip(want, 0.0, jnp.maximum(mass - _floor_mass_kg(air, air.ambient_temperature_k), 0.0))
         temperature = state.temperature_k
     m_new, comp = _kahan_draw(state, used)
-    new = _cached(m_new, comp, temperature, air, _substep_ratios)
+    new = _cached(m_new, comp, temperature, air, _substep_ratios, index)
     return new, AirStep(supply_factor=supply, used_kg=used, pressure_bar=new.pressure_bar, lifted=lifted(new.pressure_bar, air))
 
 

@@ -31,7 +31,7 @@ from formation import air as air_model
 from formation import dynamics
 from formation.params import SliderParams
 from formation.pytree import pytree_dataclass
-from formation.slider.buffered import buffered
+from formation.buffered import buffered
 from formation.thrusters import actual_wrench_matrix
 
 
@@ -212,8 +212,8 @@ def _rk4(dt_s, c, s, vx, vy, r, supply, fx, fy, tau, inv_mass, inv_inertia, gx, 
     return dynamics.rk4_inertial(c, s, vx, vy, r, supply * fx, supply * fy, supply * tau, inv_mass, inv_inertia, gx, gy, dt_s)
 
 
-def _air(dt_s, state, air, thrust_full_n):
-    return air_model.substep(state, air, thrust_full_n, dt_s)
+def _air(dt_s, index, state, air, thrust_full_n):
+    return air_model.substep(state, air, thrust_full_n, dt_s, index)
 
 
 def flight_substep(
@@ -231,8 +231,8 @@ def flight_substep(
             draw no air.
         index: optional unbatched int32, the substep's index in its loop:
             under a large ``vmap`` the air step and RK4 then run into
-            buffers of their own (:func:`formation.slider.buffered.buffered`:
-            the same values to float32 rounding, about 1.2x at 4,096 x 4).
+            buffers of their own (:func:`formation.buffered.buffered`:
+            the same values to float32 rounding, 1.25-1.3x at 4,096 x 4).
 
     Returns:
         ``(carry, supply, used_kg)``: the state after the substep, the thrust
@@ -241,7 +241,7 @@ def flight_substep(
     """
     dt = params.timing.substep_dt_s
     k = carry.kin
-    new_air, air_step = buffered(functools.partial(_air, dt), index, carry.air, params.air, drive.thrust_n)
+    new_air, air_step = buffered(functools.partial(_air, dt), index, index, carry.air, params.air, drive.thrust_n)
     supply = air_step.supply_factor
     dx, dy, dth, vx, vy, r, c, s = buffered(
         functools.partial(_rk4, dt), index,

@@ -164,7 +164,7 @@ def _scan(one, init, xs, chunk: int):
 
 def _indexed(drive):
     """The loop's inputs: each substep's drive and its unbatched index (the
-    flight substep's buffered stages branch on it, ``formation.slider.buffered``)."""
+    flight substep's buffered stages branch on it, ``formation.buffered``)."""
     return drive, jnp.arange(jax.tree.leaves(drive)[0].shape[0], dtype=jnp.int32)
 
 

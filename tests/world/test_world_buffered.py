@@ -1,4 +1,4 @@
-"""The substep's buffered stages (formation.slider.buffered) under a large
+"""The substep's buffered stages (formation.buffered) under a large
 vmap: the same flights as the plain program to float32 rounding, the same
 events, the free loop still bit for bit the full loop's, and the plain
 program's derivatives. Slow tier: each test compiles batched world steps."""
@@ -12,7 +12,7 @@ import pytest
 
 from formation import slider as slider_mod
 from formation.params import default_params
-from formation.slider import buffered
+from formation import buffered
 from formation.world import default_world_params, initial_world_state, step
 
 world_step = importlib.import_module("formation.world.step")
@@ -25,7 +25,7 @@ N_ENVS = buffered.BUFFER_MIN_SLIDERS // 2  # 2 sliders a table: on the threshold
 N_STEPS = 3
 # float32 rounding, a few ulps of a coordinate of a few metres (or of a
 # velocity of order 1 m/s) after N_STEPS x 50 substeps whose fusions round
-# their last bit differently (fused multiply-adds, formation.slider.buffered).
+# their last bit differently (fused multiply-adds, formation.buffered).
 ROUNDING_RTOL = 1e-5
 ROUNDING_ATOL = 1e-6
 

@@ -32,7 +32,8 @@ import jax
 #: Smallest ``vmap`` batch (elements of the largest batched operand) whose
 #: stages run into buffers of their own (:func:`buffered`). DESIGN: measured
 #: in CPU time, one process, alternated (``docs/performance.md``, "The world
-#: step"): the world at 4,096 x 4 1.17-1.2x, 256 x 4 1.09-1.17x. Set at the
+#: step"): the world at 4,096 x 4 1.17-1.2x for the air step and RK4, and
+#: 1.07-1.12x more for the new pressure; 256 x 4 1.09-1.17x. Set at the
 #: nozzle gate's ``formation.nozzle.GATE_MIN_SLIDERS``, not lower: a sweep's
 #: rows are bit for bit the same at every chunk size where they were measured
 #: (``docs/sweeps.md``: ``docking_v1`` at 125 to 1,000 runs of 2 sliders),
