@@ -7,6 +7,7 @@ import importlib
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from formation import slider as slider_mod
 from formation.world import default_world_params, freeflight, initial_world_state, step
@@ -75,6 +76,7 @@ def test_spread_table_is_free_and_a_crowded_one_is_not():
     assert not bool(_free(latched, COMMAND))
 
 
+@pytest.mark.slow  # its own compile of the full loop's rollout
 def test_free_steps_match_the_full_loop_bit_for_bit(monkeypatch):
     """Over a rollout that starts free and drifts into an edge, the result
     equals the full loop's (the free test forced False) exactly."""
@@ -82,7 +84,9 @@ def test_free_steps_match_the_full_loop_bit_for_bit(monkeypatch):
     assert bool(_free(start, COMMAND))
     got = jax.device_get(ROLLOUT(start, COMMAND))
     monkeypatch.setattr(world_step, "free_flight", lambda *args: jnp.asarray(False))
-    want = jax.device_get(jax.jit(_rollout)(start, COMMAND))
+    # A new function: JAX caches traces by the function, so jax.jit(_rollout)
+    # would reuse ROLLOUT's trace (the patched test is not part of the key).
+    want = jax.device_get(jax.jit(lambda s, c: _rollout(s, c))(start, COMMAND))
     edge_hits = np.asarray(got[1].edge_hit)
     assert edge_hits.any() and not edge_hits[0].any()  # both paths were taken
     paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(want)[0]]
