@@ -29,10 +29,15 @@ Promises:
 * Only XLA's compiled code is kept, not JAX's traced programs: a warm start
   still traces and lowers (``docs/performance.md``, "Compile time", says what
   that costs and why the stored ``jax.export`` programs were removed).
+* :func:`collector_paused` keeps Python's cyclic collector off for a trace and
+  lowering (the env's first step, a sweep's chunk program), then restores it
+  as it was.
 """
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import os
 import sys
 import warnings
@@ -115,3 +120,21 @@ def enable_compilation_cache() -> Path | None:
             os.environ[name.upper()] = str(value)
     _enabled_dir = path
     return path
+
+
+@contextlib.contextmanager
+def collector_paused():
+    """Python's cyclic collector off inside the block, then on again if it was.
+
+    Tracing and lowering a large program makes millions of short-lived objects,
+    so the collector runs hundreds of times, each pass over JAX's whole heap:
+    off meanwhile, the env's first trace and lowering take 0.85-0.94x of the
+    CPU and a sweep's chunk program about 0.5 s less (``docs/performance.md``).
+    """
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if collecting:
+            gc.enable()

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import gc
 import os
 import weakref
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -35,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from formation.cache import collector_paused
 from formation.env import actions as act_mod
 from formation.env.functional import FormationEnv
 from formation.env.packing import Packer
@@ -253,17 +253,10 @@ def prepare_first_step(reset_fn, step_fn, key, params, command, params_buffers) 
     is called."""
     if getattr(step_fn, "_cache_size", lambda: 0)() or _pending(step_fn) is not None:
         return _pending(step_fn)
-    # Python's cyclic collector runs ~240 times while the two programs are
-    # traced and lowered (millions of short-lived objects), each pass over
-    # JAX's whole heap: off meanwhile, it is 0.85-0.94x of that CPU
-    # (docs/performance.md). Turned back on (as it was) afterwards.
-    collecting = gc.isenabled()
-    gc.disable()
-    try:
+    # Python's cyclic collector would run ~240 times while the two programs
+    # are traced and lowered (docs/performance.md).
+    with collector_paused():
         return _prepare(reset_fn, step_fn, key, params, command, params_buffers)
-    finally:
-        if collecting:
-            gc.enable()
 
 
 def _prepare(reset_fn, step_fn, key, params, command, params_buffers) -> Future | None:

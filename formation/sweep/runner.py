@@ -17,7 +17,6 @@ Promises:
 
 from __future__ import annotations
 
-import gc
 import re
 import time
 
@@ -25,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from formation.cache import enable_compilation_cache
+from formation.cache import collector_paused, enable_compilation_cache
 from formation.rollout import compiled, failure_name, run_batch
 from formation.scenario import ScenarioError, from_dict
 from formation.scenario.loader import parse_toml
@@ -96,21 +95,14 @@ class ChunkRunner:
         keys = run_keys(self.spec.seed, np.zeros(self.batch, np.int64))
         stage = compiled(self.scenario, dtype=jnp.float32)
         times = {}
-        # Python's cyclic collector runs many times over JAX's whole heap while
-        # the program is traced and lowered (millions of short-lived objects):
-        # off meanwhile, as the env's first step does (docs/performance.md,
-        # "Monte Carlo"), then back on as it was.
-        collecting = gc.isenabled()
-        gc.disable()
-        try:
+        # The collector off while the program is traced and lowered, as the
+        # env's first step (docs/performance.md, "Monte Carlo").
+        with collector_paused():
             for name, advance in (("trace", lambda f: f.trace(keys)), ("lower", lambda t: t.lower()),
                                   ("compile", lambda lo: lo.compile())):
                 w, c = time.perf_counter(), time.process_time()
                 stage = advance(stage)
                 times[name] = (time.perf_counter() - w, time.process_time() - c)
-        finally:
-            if collecting:
-                gc.enable()
         return times
 
     def __call__(self, start: int, stop: int, *, record: bool = False) -> dict[str, np.ndarray]:
