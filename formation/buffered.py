@@ -26,6 +26,7 @@ RK4 increments and the air step: the substep loop's fusions held about
 from __future__ import annotations
 
 import functools
+import math
 
 import jax
 
@@ -50,13 +51,6 @@ def buffered(fn, index, *args):
     return _buffered(fn, index, *args)
 
 
-def _size(v) -> int:
-    size = 1
-    for d in v.shape:
-        size *= d
-    return size
-
-
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _buffered(fn, index, *args):
     @jax.custom_batching.custom_vmap
@@ -69,7 +63,7 @@ def _buffered(fn, index, *args):
         axes = jax.tree.map(lambda b: 0 if b else None, args_batched)
         whole = jax.vmap(fn, in_axes=axes, axis_size=axis_size)
         batched = [v for v, b in zip(jax.tree.leaves(args), jax.tree.leaves(args_batched)) if b]
-        size = max((_size(v) for v in batched), default=0)
+        size = max((math.prod(v.shape) for v in batched), default=0)
         if index_batched or size < BUFFER_MIN_SLIDERS:
             out = whole(*args)
         else:
