@@ -109,8 +109,6 @@ def default_params(config: EnvConfig = EnvConfig(), **changes) -> EnvParams:
 
 def _default_params(config: EnvConfig, changes: dict, asarray) -> EnvParams:
     dtype = jnp.dtype(config.dtype)
-    if asarray is np.asarray:  # the dtype JAX would give the leaves (float32 without x64)
-        dtype = jax.dtypes.canonicalize_dtype(dtype)
     reward_names = {f.name for f in dataclasses.fields(RewardConfig)}
     top = {f.name for f in dataclasses.fields(EnvParams)} - {"reward"}
     bad = set(changes) - reward_names - top
