@@ -17,13 +17,13 @@ Carlo"). Derivatives are those of the inline solver (its ``jvp``).
 from __future__ import annotations
 
 import contextlib
+import functools
 import threading
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.core import ShapedArray
-from jax.extend.core import Primitive
 from jax.interpreters import ad, batching, mlir
 
 from formation.allocation.result import AllocationResult
@@ -32,9 +32,6 @@ from formation.allocation.result import AllocationResult
 _TAILS = (2, 1, 1, 1, 1, 1)
 _NAMES = ("a", "b", "lb", "ub", "weights", "dual0")
 _TREE = jax.tree.structure(AllocationResult(*range(10)))
-
-solve_p = Primitive("formation_allocation_solve")
-solve_p.multiple_results = True
 
 
 def _flat(args, present, options, solver, *, inline=True):
@@ -91,7 +88,7 @@ def _batch_rule(args, dims, *, present, options, solver):
         moved.append((x, True))
     inner = max(x.ndim - t - m for (x, m), t in zip(moved, tails))
     out = [x.reshape((size,) + (1,) * (inner + t + 1 - x.ndim) + x.shape[1:]) if m else x for (x, m), t in zip(moved, tails)]
-    res = solve_p.bind(*out, present=present, options=options, solver=solver)
+    res = solve_p().bind(*out, present=present, options=options, solver=solver)
     return res, [0] * len(res)
 
 
@@ -100,11 +97,22 @@ def _jvp_rule(primals, tangents, *, present, options, solver):
     return jax.jvp(lambda *x: _flat(x, present, options, solver), tuple(primals), tuple(tangents))
 
 
-solve_p.def_impl(lambda *args, present, options, solver: _flat(args, present, options, solver, inline=False))
-solve_p.def_abstract_eval(_abstract)
-batching.primitive_batchers[solve_p] = _batch_rule
-ad.primitive_jvps[solve_p] = _jvp_rule
-mlir.register_lowering(solve_p, mlir.lower_fun(lambda *args, present, options, solver: _flat(args, present, options, solver), multiple_results=True))
+@functools.cache
+def solve_p():
+    """The primitive ``formation_allocation_solve``, made and registered on its
+    first use (inside :func:`batched_trace`): ``jax.extend``, which holds the
+    ``Primitive`` class, imports Pallas with it (25-40 ms of CPU), which a
+    process that never opts in (the PettingZoo env's start) need not pay."""
+    from jax.extend.core import Primitive
+
+    p = Primitive("formation_allocation_solve")
+    p.multiple_results = True
+    p.def_impl(lambda *args, present, options, solver: _flat(args, present, options, solver, inline=False))
+    p.def_abstract_eval(_abstract)
+    batching.primitive_batchers[p] = _batch_rule
+    ad.primitive_jvps[p] = _jvp_rule
+    mlir.register_lowering(p, mlir.lower_fun(lambda *args, present, options, solver: _flat(args, present, options, solver), multiple_results=True))
+    return p
 
 
 _STATE = threading.local()
@@ -112,7 +120,7 @@ _STATE = threading.local()
 
 @contextlib.contextmanager
 def batched_trace():
-    """Within this context, a traced ``solve`` is bound as :data:`solve_p`.
+    """Within this context, a traced ``solve`` is bound as :func:`solve_p`.
 
     Only the traces that opt in: the batched program differs from ``vmap`` of
     the per-problem one in how XLA compiles it, so results may differ in the
@@ -135,9 +143,9 @@ def in_batched_trace() -> bool:
 
 def solve_traced(solver, a, b, lb, ub, weights, dual0, options: dict) -> AllocationResult:
     """``solver`` (``formation.allocation.solver._solve``) inside a trace, as
-    :data:`solve_p` (the same arguments; ``options`` its keywords)."""
+    :func:`solve_p` (the same arguments; ``options`` its keywords)."""
     args = (a, b, lb, ub, weights, dual0)
     present = tuple(x is not None for x in args)
-    leaves = solve_p.bind(*[jnp.asarray(x) for x in args if x is not None], present=present,
+    leaves = solve_p().bind(*[jnp.asarray(x) for x in args if x is not None], present=present,
                           options=tuple(sorted(options.items())), solver=solver)
     return jax.tree.unflatten(_TREE, leaves)
