@@ -89,10 +89,45 @@ def keys_of(seed: int, run_ids) -> RunKeys:
 
     A run's key depends on ``(seed, i)`` only, so chunks of a sweep give the
     same keys as one big call and results do not depend on the chunking.
+    Made on the host (NumPy, the same words as JAX's: :func:`_host_fold_in`)
+    for the default threefry keys and ``0 <= seed < 2**31``, so a sweep runs no
+    small device program before its chunk program; otherwise by JAX.
     """
+    ids = np.asarray(run_ids, dtype=np.uint32)
+    seed = int(seed)
+    if 0 <= seed < 2**31 and jax.config.jax_default_prng_impl == "threefry2x32" and not jax.config.jax_enable_custom_prng:
+        # PRNGKey(seed) is [seed >> 32, seed & 0xFFFFFFFF] = [0, seed] here.
+        return _host_fold_in(np.uint32(0), np.uint32(seed), ids)
     base = jax.random.PRNGKey(seed)
-    ids = jnp.asarray(np.asarray(run_ids, dtype=np.uint32))
-    return jax.vmap(lambda i: jax.random.fold_in(base, i))(ids)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(ids))
+
+
+#: Threefry-2x32's rotations, alternating by group of four rounds (JAX's
+#: ``jax._src.random.threefry2x32``; Salmon et al., "Parallel random numbers:
+#: as easy as 1, 2, 3", SC 2011).
+_THREEFRY_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+#: Threefry's key-schedule parity constant (same sources).
+_THREEFRY_PARITY = 0x1BD11BDA
+
+
+def _host_fold_in(k1, k2, ids: np.ndarray) -> np.ndarray:
+    """``jax.random.fold_in(key, i)`` of the key ``[k1, k2]`` for each uint32
+    ``i``, in NumPy: JAX's fold-in is threefry-2x32 of the counter pair
+    ``(0, i)`` (``threefry_seed(i)``) under that key, 20 rounds with the key
+    injected every four. ``(len(ids), 2)`` uint32, equal word for word
+    (``tests/test_rollout_keys.py``)."""
+    u = np.uint32
+    ks = (u(k1), u(k2), u(k1) ^ u(k2) ^ u(_THREEFRY_PARITY))
+    x0 = np.zeros(ids.shape, u) + ks[0]
+    x1 = ids.astype(u) + ks[1]
+    for group in range(5):
+        for r in _THREEFRY_ROTATIONS[group % 2]:
+            x0 = x0 + x1
+            x1 = (x1 << u(r)) | (x1 >> u(32 - r))
+            x1 = x0 ^ x1
+        x0 = x0 + ks[(group + 1) % 3]
+        x1 = x1 + ks[(group + 2) % 3] + u(group + 1)
+    return np.stack([x0, x1], axis=-1)
 
 
 def run_keys(seed: int, start: int = 0, count: int = 1) -> RunKeys:
