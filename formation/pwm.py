@@ -16,7 +16,10 @@ Promises:
   The pattern is a float in ``[0, 1]``, differentiable in the command inside
   ``(0, T_max)`` (``docs/model.md``, "Actuation and gradients").
 * :func:`control_pattern` gives either pattern for every substep of a control
-  step; :func:`apply_faults` applies stuck valves to either, from each
+  step; :func:`control_command` is what it expands (the on-substeps, or the
+  duty) and :func:`block_pattern` expands it at any substeps of the step, the
+  same values (a block of substeps needs no ``(S, ..., N)`` pattern);
+  :func:`apply_faults` applies stuck valves to either, from each
   fault's onset (:func:`faults_begun`: a fault acts in the substeps that start
   at or after its ``fault_start_s``, to half a substep).
 """
@@ -68,6 +71,34 @@ def valve_open(on: jnp.ndarray, substep_index: jnp.ndarray, timing: Timing) -> j
     return (substep_index % timing.substeps_per_period) < on
 
 
+def control_command(magnitude_n: Float[Array, "*b n"], max_thrust_n: Float[Array, "*b n"], timing: Timing) -> Int[Array, "*b n"] | Float[Array, "*b n"]:
+    """What :func:`control_pattern` expands over the substeps: the ``(..., N)``
+    int32 on-substeps per period (``"pwm"``, :func:`on_substeps`) or the open
+    fraction (``"average"``, :func:`duty`)."""
+    if timing.actuation == "average":
+        return duty(magnitude_n, max_thrust_n)
+    return on_substeps(magnitude_n, max_thrust_n, timing)
+
+
+def block_pattern(command: Int[Array, "*b n"] | Float[Array, "*b n"], substep_index: Int[Array, "k"], timing: Timing) -> Bool[Array, "k *b n"] | Float[Array, "k *b n"]:
+    """The rows of :func:`control_pattern` at some substeps of the control step.
+
+    Args:
+        command: ``(..., N)`` from :func:`control_command`.
+        substep_index: ``(K,)`` int32 indices of substeps within the control step.
+        timing: the static time grid.
+
+    Returns:
+        ``(K, ..., N)``: bool valve states (``"pwm"``) or the open fraction
+        (``"average"``), equal to those rows of :func:`control_pattern`.
+    """
+    k = substep_index.shape[0]
+    if timing.actuation == "average":
+        return jnp.broadcast_to(command, (k,) + command.shape)
+    index = substep_index.reshape((k,) + (1,) * command.ndim)
+    return valve_open(command[None], index, timing)
+
+
 def control_pattern(
     magnitude_n: Float[Array, "*b n"], max_thrust_n: Float[Array, "*b n"], timing: Timing
 ) -> Bool[Array, "s *b n"] | Float[Array, "s *b n"]:
@@ -83,30 +114,30 @@ def control_pattern(
         states (``"pwm"``) or the float open fraction in ``[0, 1]``
         (``"average"``, the same in every substep).
     """
-    s_count = timing.substeps_per_control
-    if timing.actuation == "average":
-        d = duty(magnitude_n, max_thrust_n)
-        return jnp.broadcast_to(d, (s_count,) + d.shape)
-    on = on_substeps(magnitude_n, max_thrust_n, timing)
-    index = jnp.arange(s_count, dtype=jnp.int32).reshape((s_count,) + (1,) * on.ndim)
-    return valve_open(on[None], index, timing)
+    command = control_command(magnitude_n, max_thrust_n, timing)
+    return block_pattern(command, jnp.arange(timing.substeps_per_control, dtype=jnp.int32), timing)
 
 
-def faults_begun(fault_start_s: jnp.ndarray, time_s: jnp.ndarray, timing: Timing) -> jnp.ndarray:
+def faults_begun(fault_start_s: jnp.ndarray, time_s: jnp.ndarray, timing: Timing, substep_index: jnp.ndarray | None = None) -> jnp.ndarray:
     """Whether each thruster's fault has begun, in every substep of a control step.
 
     Args:
         fault_start_s: ``(..., N)`` onset of each thruster's fault, s.
         time_s: the control step's start time, s (scalar).
         timing: the static time grid.
+        substep_index: optional ``(K,)`` int32 substeps of the step (as
+            :func:`block_pattern`); ``None``: all ``S`` of them.
 
     Returns:
-        ``(S, ..., N)`` bool: substep ``j`` starts at ``time_s + j dt`` at or
-        after the onset (half a substep of tolerance, so an onset on the grid
-        is not shifted by float drift in the clock).
+        ``(S, ..., N)`` (or ``(K, ..., N)``) bool: substep ``j`` starts at
+        ``time_s + j dt`` at or after the onset (half a substep of tolerance,
+        so an onset on the grid is not shifted by float drift in the clock).
     """
-    s_count = timing.substeps_per_control
-    j = jnp.arange(s_count, dtype=fault_start_s.dtype).reshape((s_count,) + (1,) * fault_start_s.ndim)
+    if substep_index is None:
+        j = jnp.arange(timing.substeps_per_control, dtype=fault_start_s.dtype)
+    else:
+        j = substep_index.astype(fault_start_s.dtype)
+    j = j.reshape(j.shape + (1,) * fault_start_s.ndim)
     t = jnp.asarray(time_s, fault_start_s.dtype) + j * timing.substep_dt_s
     return t >= fault_start_s[None] - 0.5 * timing.substep_dt_s
 

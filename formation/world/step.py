@@ -91,15 +91,22 @@ def step(
     d = params.command_delay_substeps
     th = sp.thrusters
 
-    # The valves of every substep of the step: (S, A, N), after delay and faults.
-    pattern = pwm.control_pattern(magnitude_n, th.max_thrust_n, timing)
-    if d > 0:
-        # Behind the D patterns still pending from the last step.
-        full = jnp.concatenate([state.delayed_valve_open, pattern], axis=0)
-        pattern, new_buffer = full[:s_count], full[s_count:]
-    else:
+    if params.substep_chunk and d == 0:
+        # Small programs (the PettingZoo adapter sets substep_chunk): no
+        # (S, A, N) pattern; each block of substeps expands the command into
+        # its own rows, the same values (substeps.ValveCommand).
+        valves = substeps.ValveCommand(command=pwm.control_command(magnitude_n, th.max_thrust_n, timing), time_s=state.time_s)
         new_buffer = state.delayed_valve_open
-    is_open = pwm.apply_faults(pattern, th.stuck_closed, th.stuck_open, pwm.faults_begun(th.fault_start_s, state.time_s, timing))
+    else:
+        # The valves of every substep of the step: (S, A, N), after delay and faults.
+        pattern = pwm.control_pattern(magnitude_n, th.max_thrust_n, timing)
+        if d > 0:
+            # Behind the D patterns still pending from the last step.
+            full = jnp.concatenate([state.delayed_valve_open, pattern], axis=0)
+            pattern, new_buffer = full[:s_count], full[s_count:]
+        else:
+            new_buffer = state.delayed_valve_open
+        valves = is_open = pwm.apply_faults(pattern, th.stuck_closed, th.stuck_open, pwm.faults_begun(th.fault_start_s, state.time_s, timing))
 
     # Constant over the control step: per-firing noise, and from it the
     # full-supply wrench and thrust of each substep; the rigid body and tilt.
@@ -147,7 +154,7 @@ def step(
     needs = ~free_flight(params, state, force_n, body)
     if in_use is not None:
         needs = needs & in_use
-    carry, ys = broadphase.batch_cond(needs, substeps.full_substeps, substeps.free_substeps, (init, is_open), consts)
+    carry, ys = broadphase.batch_cond(needs, substeps.full_substeps, substeps.free_substeps, (init, valves), consts)
     new6, residual = slider_model.state_of(carry.flight.kin)
     # Sliders lost before this step keep their state bit for bit.
     was_lost = state.lost[:, None]

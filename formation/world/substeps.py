@@ -19,6 +19,13 @@ Promises:
 * Both sum the step's per-substep drive (:func:`formation.slider.drive_sums`)
   from the per-valve weights they are handed, so that the weights arrive
   computed (``docs/performance.md``, "Third pass").
+* The valves come as the ``(S, A, N)`` pattern after faults, or as a
+  :class:`ValveCommand` (``substep_chunk > 0``, no command delay): then each
+  block of ``substep_chunk`` substeps expands its own rows of the same pattern
+  (:func:`formation.pwm.block_pattern`, faults from their onsets), so no
+  buffer of the program holds all ``S`` substeps' valves. The states are
+  those of the pattern's loop bit for bit (``"pwm"``: each drive term is a
+  weight times 0 or 1); the per-valve sums are added block by block.
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from formation import pwm
 from formation import slider as slider_model
 from formation.pytree import pytree_dataclass
 from formation.world import broadphase, latch
@@ -69,6 +77,64 @@ class WorldCarry:
     edge_touching: jnp.ndarray
     n_edge_events: jnp.ndarray
     used_kg: jnp.ndarray
+
+
+@pytree_dataclass
+class ValveCommand:
+    """A control step's valve command, before its expansion over the substeps.
+
+    Attributes:
+        command: ``(A, N)`` :func:`formation.pwm.control_command` (int32
+            on-substeps per period, or the open fraction).
+        time_s: scalar, the step's start time, s (fault onsets).
+    """
+
+    command: jnp.ndarray
+    time_s: jnp.ndarray
+
+
+def _block_columns(params: WorldParams, valves: ValveCommand, index) -> list:
+    """Valve by valve, the ``(K, A)`` states after faults at the substeps
+    ``index`` ``(K,)``: the columns of those rows of
+    :func:`formation.world.step.step`'s full pattern. One array per valve:
+    a ``(K, A, N)`` block, read by the drive's and the sums' consumers, is a
+    buffer XLA materializes (800 bytes at 25 x 4 x 8)."""
+    th, timing = params.slider.thrusters, params.slider.timing
+    columns = []
+    for k in range(valves.command.shape[-1]):
+        pattern = pwm.block_pattern(valves.command[..., k], index, timing)
+        begun = pwm.faults_begun(th.fault_start_s[..., k], valves.time_s, timing, index)
+        columns.append(pwm.apply_faults(pattern, th.stuck_closed[..., k], th.stuck_open[..., k], begun))
+    return columns
+
+
+def _column_drive(columns: list, coef, thrust_per_open) -> slider_model.Drive:
+    """:func:`formation.slider.drive_sums` of a pattern given valve by valve
+    (``(K, A)`` columns): the same products and sums in the same order."""
+    open_f = [c.astype(thrust_per_open.dtype) for c in columns]
+
+    def open_sum(weight):
+        total = open_f[0] * weight[..., 0]
+        for k in range(1, len(open_f)):
+            total = total + open_f[k] * weight[..., k]
+        return total
+
+    return slider_model.Drive(fx=open_sum(coef[..., 0, :]), fy=open_sum(coef[..., 1, :]), tau=open_sum(coef[..., 2, :]), thrust_n=open_sum(thrust_per_open))
+
+
+def _column_sums(columns: list, ys, dtype, trace: bool):
+    """:func:`_pattern_sums` of a pattern given valve by valve: each valve's
+    sums over the block's substeps, stacked to ``(A, N)``."""
+    alive, supply = ys.pop("alive"), ys.pop("supply")
+    masked = [jnp.where(alive, c, jnp.zeros_like(c)) for c in columns]
+    ys = dict(
+        ys,
+        valve_open_sum=jnp.stack([jnp.sum(m, axis=0, dtype=dtype) for m in masked], axis=-1),
+        supply_open_sum=jnp.stack([jnp.sum(c.astype(dtype) * supply, axis=0) for c in columns], axis=-1),
+    )
+    if trace:
+        ys["valve_open"] = jnp.stack(masked, axis=-1)
+    return ys
 
 
 def _weld_branch(kin, consts):
@@ -168,6 +234,50 @@ def _indexed(drive):
     return drive, jnp.arange(jax.tree.leaves(drive)[0].shape[0], dtype=jnp.int32)
 
 
+def _whole_drive(valves, coef, thrust_per_open):
+    """The drive of every substep at once, for a whole ``(S, A, N)`` pattern
+    (``None`` for a :class:`ValveCommand`: its blocks build their own)."""
+    return None if isinstance(valves, ValveCommand) else slider_model.drive_sums(valves, coef, thrust_per_open)
+
+
+def _loop(one, init, valves, drive, params: WorldParams, coef, thrust_per_open):
+    """The substep loop of ``one`` over a control step, and the step's
+    per-valve sums (:func:`_pattern_sums`). ``valves``: the ``(S, A, N)``
+    pattern (``drive``: :func:`_whole_drive`, then :func:`_scan`), or a
+    :class:`ValveCommand`: then each block of ``substep_chunk`` substeps
+    builds its rows of the pattern and of the drive (``(chunk, A)`` rows,
+    under XLA:CPU's 512-byte sequential limit at up to four sliders), runs
+    them and adds its sums; the blocks run in a ``lax.scan`` over their index
+    (nothing ``(S, ...)`` goes in or out of it but the trace)."""
+    dtype, trace = coef.dtype, params.trace_substeps
+    if not isinstance(valves, ValveCommand):
+        carry, ys = _scan(one, init, _indexed(drive), params.substep_chunk)
+        return carry, _pattern_sums(valves, ys, dtype, trace)
+    s, chunk = params.slider.timing.substeps_per_control, params.substep_chunk
+    if s % chunk:
+        raise ValueError(f"substep_chunk {chunk} must divide the {s} substeps of a control step")
+
+    def block(carry, first):
+        index = first + jnp.arange(chunk, dtype=jnp.int32)
+        columns = _block_columns(params, valves, index)
+        carry, ys = jax.lax.scan(one, carry, (_column_drive(columns, coef, thrust_per_open), index))
+        return carry, _column_sums(columns, ys, dtype, trace)
+
+    if chunk == s:
+        return block(init, jnp.zeros((), jnp.int32))
+
+    def blocks(c, first):
+        carry, total = c
+        carry, ys = block(carry, first)
+        total = {k: total[k] + ys.pop(k) for k in total}
+        return (carry, total), ys
+
+    zero = jnp.zeros(valves.command.shape, dtype)
+    (carry, total), ys = jax.lax.scan(blocks, (init, {"valve_open_sum": zero, "supply_open_sum": zero}), jnp.arange(0, s, chunk, dtype=jnp.int32))
+    ys = jax.tree.map(lambda y: y.reshape((s,) + y.shape[2:]), ys)
+    return carry, dict(ys, **total)
+
+
 def _pattern_sums(is_open, ys, dtype, trace: bool):
     """The step's per-valve sums over its substeps, ``(A, N)`` each: the
     substeps each valve was open in while its slider was not lost, and the
@@ -201,9 +311,9 @@ def full_substeps(operand, consts):
     then not the model's (it is discarded). The others' results are the same
     bit for bit: each gate's work is exact whichever members it runs on.
     """
-    init, is_open = operand
+    init, valves = operand
     params, body, group, latch_root, latch_offset, coef, thrust_per_open, in_use = consts
-    drive = slider_model.drive_sums(is_open, coef, thrust_per_open)
+    drive = _whole_drive(valves, coef, thrust_per_open)
     sp = params.slider
     a = params.n_agents
 
@@ -227,17 +337,16 @@ def full_substeps(operand, consts):
             ys["state"] = slider_model.state_of(kin)[0]
         return carry, ys
 
-    carry, ys = _scan(one, init, _indexed(drive), params.substep_chunk)
-    return carry, _pattern_sums(is_open, ys, coef.dtype, params.trace_substeps)
+    return _loop(one, init, valves, drive, params, coef, thrust_per_open)
 
 
 def free_substeps(operand, consts):
     """The substep loop of a control step that :func:`free_flight` clears:
     the sliders' own physics, and (below ``SWEEP_MIN_AGENTS``) each pair's
     closest approach as the full loop's contact gate records it."""
-    init, is_open = operand
+    init, valves = operand
     params, body, group, _, _, coef, thrust_per_open, _ = consts
-    drive = slider_model.drive_sums(is_open, coef, thrust_per_open)
+    drive = _whole_drive(valves, coef, thrust_per_open)
     sp = params.slider
     a = params.n_agents
     track = 1 < a < broadphase.SWEEP_MIN_AGENTS
@@ -257,5 +366,4 @@ def free_substeps(operand, consts):
             ys["state"] = slider_model.state_of(flight.kin)[0]
         return carry, ys
 
-    carry, ys = _scan(one, init, _indexed(drive), params.substep_chunk)
-    return carry, _pattern_sums(is_open, ys, coef.dtype, params.trace_substeps)
+    return _loop(one, init, valves, drive, params, coef, thrust_per_open)
