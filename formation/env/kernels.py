@@ -7,8 +7,9 @@ Promises:
   compiled once per (scenario, episode length, rewards, dtype) and shared
   by every adapter and action mode of that env.
 * A step is one device call that moves few arrays: the key, the packed
-  state (:class:`~formation.env.packing.Packer`, one buffer per dtype,
-  donated to the call), one float32 command vector (:class:`Command`) and
+  state (:class:`~formation.env.packing.Packer`, one buffer per dtype, or
+  buffers of at most 512 bytes where the outputs fit that too:
+  :func:`state_buffer_bytes`; donated to the call), one float32 command vector (:class:`Command`) and
   the packed :class:`~formation.env.params.EnvParams`; everything the host
   needs comes back as one float32 vector (:func:`unflatten_outputs`).
 * Both programs do ``k, use = split(k)`` on the adapter's key, so the
@@ -141,7 +142,7 @@ def kernels(core: FormationEnv):
         if not layout:
             if state is None:
                 state = jax.eval_shape(core.reset, jax.random.PRNGKey(0))[1]
-            layout.append(Packer(state))
+            layout.append(Packer(state, state_buffer_bytes(core)))
         return layout[0]
 
     def reset(key, params):
@@ -171,16 +172,34 @@ def kernels(core: FormationEnv):
 
 def substep_chunk(world_params) -> int:
     """The ``WorldParams.substep_chunk`` of the adapter's step: the largest
-    block of substeps whose ``(chunk, A)`` rows fit :data:`SEQUENTIAL_BUFFER_BYTES`,
-    so that the substep loop's body runs on the calling thread (0: the whole
-    ``(S, A)`` already fits, or the body's ``(A, A)`` pair arrays do not, and
-    blocks would not help). Same trajectory bit for bit (``tests/env``)."""
+    block of substeps (all ``S`` of them included) whose ``(chunk, A)`` rows
+    fit :data:`SEQUENTIAL_BUFFER_BYTES`; each block then builds its own rows
+    of the valve pattern and the drive, so that no buffer of the program holds
+    a whole step's ``(S, A, N)`` valves and the substep loop's body runs on the
+    calling thread (0: the body's ``(A, A)`` pair arrays do not fit, and the
+    world builds the whole pattern once, as in a batched rollout). Same
+    trajectory bit for bit (``tests/env``)."""
     s = world_params.slider.timing.substeps_per_control
     row = world_params.n_agents * jnp.dtype(world_params.dtype).itemsize
     limit = SEQUENTIAL_BUFFER_BYTES
-    if s * row <= limit or world_params.n_agents * row > limit:
+    if world_params.n_agents * row > limit:
         return 0
-    return max((c for c in range(1, s) if s % c == 0 and c * row <= limit), default=0)
+    return max((c for c in range(1, s + 1) if s % c == 0 and c * row <= limit), default=0)
+
+
+def output_size(core: FormationEnv) -> int:
+    """Values in the step's float32 output vector (:func:`unflatten_outputs`)."""
+    a = core.n_agents
+    return a * core.obs_size + (3 + len(AGENT_INFO)) * a + len(COMMON_INFO)
+
+
+def state_buffer_bytes(core: FormationEnv) -> int | None:
+    """The largest buffer of the adapter's packed state: :data:`SEQUENTIAL_BUFFER_BYTES`
+    where the step's output vector fits in it too (the program's entry can then
+    run on the calling thread: none of its buffers is larger, ``docking_v1``
+    and ``goto_v1``), else ``None`` (one buffer per dtype: more buffers would
+    cost their dispatch and leave the entry on the pool)."""
+    return SEQUENTIAL_BUFFER_BYTES if 4 * output_size(core) <= SEQUENTIAL_BUFFER_BYTES else None
 
 
 @functools.lru_cache(maxsize=32)
@@ -202,7 +221,7 @@ def state_kernel(core: FormationEnv):
     """Jitted ``buffers -> state vector`` of :func:`kernels`' packed state
     (compiled on the first ``state()`` call only)."""
     _, example = jax.eval_shape(core.reset, jax.random.PRNGKey(0))
-    packer = Packer(example)
+    packer = Packer(example, state_buffer_bytes(core))
     return jax.jit(lambda buffers: core.state_vector(packer.unpack(buffers)), compiler_options=compiler_options())
 
 

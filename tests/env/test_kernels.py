@@ -6,6 +6,8 @@ tier's check that the adapter's substep blocks fly the functional env."""
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -94,25 +96,61 @@ def test_outputs_split_by_agent():
 
 
 def test_substep_blocks_fit_the_sequential_buffer():
-    """The adapter's step splits the substep loop into blocks whose ``(chunk,
-    A)`` rows fit XLA:CPU's sequential-execution limit, only where one loop's
-    ``(S, A)`` rows do not and the body's ``(A, A)`` pairs do (host-side: no
-    compile)."""
-    from formation.env.kernels import SEQUENTIAL_BUFFER_BYTES, substep_chunk
+    """The adapter's step runs the substeps in blocks (all ``S`` in one block
+    included) whose ``(chunk, A)`` rows fit XLA:CPU's sequential-execution
+    limit, each building its own rows of the valve pattern, wherever the
+    body's ``(A, A)`` pairs fit; else 0 (the whole pattern, one loop). Its
+    packed state is split into buffers of at most that size where the
+    output vector fits it too (host-side: no compile)."""
+    from formation.env.kernels import SEQUENTIAL_BUFFER_BYTES, output_size, state_buffer_bytes, substep_chunk
+    from formation.env.packing import Packer
 
     for name in ("goto_v1", "docking_v1", "rendezvous_v1", "grid16_v1"):
         core = FormationEnv(name, make_config())
-        wp = jax.eval_shape(core.reset, jax.random.PRNGKey(0))[1].world_params
+        example = jax.eval_shape(core.reset, jax.random.PRNGKey(0))[1]
+        wp = example.world_params
         s, a = wp.slider.timing.substeps_per_control, wp.n_agents
         row = a * np.dtype(wp.dtype).itemsize
         chunk = substep_chunk(wp)
-        if s * row <= SEQUENTIAL_BUFFER_BYTES or a * row > SEQUENTIAL_BUFFER_BYTES:
+        if a * row > SEQUENTIAL_BUFFER_BYTES:
             assert chunk == 0, name
         else:
-            assert 0 < chunk < s and s % chunk == 0 and chunk * row <= SEQUENTIAL_BUFFER_BYTES, name
-            assert not any(s % c == 0 and c * row <= SEQUENTIAL_BUFFER_BYTES for c in range(chunk + 1, s)), name
-        if name == "rendezvous_v1" and np.dtype(wp.dtype) == np.float32:
-            assert chunk == 25  # 4 agents: 50 x 4 float32 rows are 800 bytes, 25 x 4 are 400
+            assert 0 < chunk <= s and s % chunk == 0 and chunk * row <= SEQUENTIAL_BUFFER_BYTES, name
+            assert not any(s % c == 0 and c * row <= SEQUENTIAL_BUFFER_BYTES for c in range(chunk + 1, s + 1)), name
+        if np.dtype(wp.dtype) == np.float32:
+            # 4 agents: 50 x 4 float32 rows are 800 bytes, 25 x 4 are 400; 1-2 agents: one block.
+            assert chunk == {"goto_v1": 50, "docking_v1": 50, "rendezvous_v1": 25, "grid16_v1": 0}[name], name
+        limit = state_buffer_bytes(core)
+        assert (limit is not None) == (4 * output_size(core) <= SEQUENTIAL_BUFFER_BYTES), name
+        assert (limit is not None) == (name in ("goto_v1", "docking_v1")), name
+        packer = Packer(example, limit)
+        sizes = {}
+        for (b, start, n), dtype in zip(packer.slots, packer.dtypes):
+            assert packer.buffer_kinds[b] == str(dtype), name
+            sizes[b] = max(sizes.get(b, 0), start + n)
+        if limit is not None:
+            largest = max(math.prod(sh) * d.itemsize for sh, d in zip(packer.shapes, packer.dtypes))
+            assert all(n * np.dtype(packer.buffer_kinds[b]).itemsize <= max(limit, largest) for b, n in sizes.items()), name
+        else:
+            assert packer.buffer_kinds == packer.kinds, name  # one buffer per dtype
+
+
+def test_packer_layout_unchanged_without_a_limit():
+    """Without ``max_bytes`` the packed layout is one buffer per dtype, the
+    leaves in tree order (the layout every earlier adapter used); with one,
+    no leaf is split and each buffer stays within it (host-side)."""
+    from formation.env.packing import Packer
+
+    tree = {"a": np.zeros((3, 4), np.float32), "b": np.zeros(5, np.int32), "c": np.zeros(200, np.float32), "d": np.zeros((2,), np.float32)}
+    whole = Packer(tree)
+    assert whole.buffer_kinds == ["float32", "int32"]
+    assert whole.slots == [(0, 0, 12), (1, 0, 5), (0, 12, 200), (0, 212, 2)]
+    split = Packer(tree, 512)
+    assert split.buffer_kinds == ["float32", "float32", "int32"]
+    assert split.slots == [(0, 0, 12), (2, 0, 5), (1, 0, 200), (0, 12, 2)]
+    back = split.unpack(tuple(np.arange(n, dtype=k) for n, k in ((14, np.float32), (200, np.float32), (5, np.int32))))
+    np.testing.assert_array_equal(back["d"], [12.0, 13.0])
+    np.testing.assert_array_equal(back["c"], np.arange(200, dtype=np.float32))
 
 
 @pytest.mark.slow  # compiles the functional env's rendezvous_v1 step beside the adapter's
