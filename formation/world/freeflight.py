@@ -71,8 +71,16 @@ def pattern_force_bound_n(magnitude_n, thrusters, coef, timing) -> jnp.ndarray:
     on = pwm.on_substeps(magnitude_n, thrusters.max_thrust_n, timing)  # (A, N)
     # (A, M, N): valve n is open whenever valve m is (the set at threshold m).
     member = (on[:, None, :] >= on[:, :, None]) & ~stuck[:, None, :]
-    fx = jnp.sum(jnp.where(member, cx[:, None, :], 0.0), axis=-1)
-    fy = jnp.sum(jnp.where(member, cy[:, None, :], 0.0), axis=-1)
+    # The N sums of the N sets as one product: its operands are buffers, so
+    # the wrench (the step's thrust noise, normal deviates) is computed once.
+    # As selects summed, XLA CPU fused the deviates' inverse error function
+    # into each of the (A, M, N) terms of both sums: 16 evaluations per
+    # deviate, in a docking sweep's flights about 8 % of the CPU time
+    # (docs/performance.md, "The world step"). The same sums to rounding;
+    # where the bound lands only picks the loop, and both loops give the same
+    # bits there (formation.world.substeps).
+    fxy = jnp.einsum("amn,akn->akm", member.astype(coef.dtype), coef[:, :2])
+    fx, fy = fxy[:, 0], fxy[:, 1]
     force = jnp.where(on > 0, jnp.sqrt(fx * fx + fy * fy), 0.0)
     return jnp.max(force, axis=-1) + stuck_n
 
