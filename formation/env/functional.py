@@ -190,10 +190,21 @@ class FormationEnv:
             return wp, ws
         return sample_run(self.scenario, key, params, dtype=self.dtype)
 
-    def _observe(self, wp, ws, tl, done, *, key):
+    def _observe(self, wp, ws, tl, done, *, key, groups: int = 1):
         raw, ctx = pipeline.perceive(self.scenario, wp, ws, tl, key=key)
-        obs = observe.flatten(raw, ctx, wp.table.size_m, self.duration_s, done)
-        return bounds.clip_observation(obs, self.scenario, self.n_slots), ctx
+        if groups == 1:
+            obs = observe.flatten(raw, ctx, wp.table.size_m, self.duration_s, done)
+            return bounds.clip_observation(obs, self.scenario, self.n_slots), ctx
+        # The agents' rows in `groups` blocks, each flattened and clipped on
+        # its own (the same elementwise values): no (A, D) buffer.
+        a = self.n_agents
+        rows = []
+        for lo in range(0, a, -(-a // groups)):
+            hi = min(a, lo + -(-a // groups))
+            cut = lambda x: x[lo:hi] if jnp.ndim(x) >= 1 and jnp.shape(x)[0] == a else x  # noqa: E731
+            obs = observe.flatten(jax.tree.map(cut, raw), jax.tree.map(cut, ctx), wp.table.size_m, self.duration_s, done[lo:hi])
+            rows.append(bounds.clip_observation(obs, self.scenario, self.n_slots))
+        return tuple(rows), ctx
 
     def reset(self, key: Key, params: EnvParams | None = None) -> tuple[Observations, EnvState]:
         """Start an episode.
@@ -259,7 +270,7 @@ class FormationEnv:
         return act_mod.magnitudes(self.config.action_mode, state.world_params, actions, state.done)
 
     def step_command(
-        self, key: Key, state: EnvState, magnitude_n: Magnitudes, saturated: AgentFlags, params: EnvParams | None = None
+        self, key: Key, state: EnvState, magnitude_n: Magnitudes, saturated: AgentFlags, params: EnvParams | None = None, obs_groups: int = 1
     ) -> tuple[Observations, EnvState, PerAgent, AgentFlags, AgentFlags, dict]:
         """The second half of :meth:`step`: the world, the timeline, rewards and
         observations from thruster magnitudes. Independent of the action mode
@@ -267,7 +278,11 @@ class FormationEnv:
 
         The step is :func:`formation.pipeline.advance` (the world and the
         phase machine, as in the rollout) and :func:`formation.pipeline.perceive`
-        for the next observation."""
+        for the next observation. ``obs_groups > 1`` (the PettingZoo adapter,
+        ``formation.env.kernels.obs_groups``): the observations come as a
+        tuple of that many ``(rows, D)`` blocks of agents, in order, each
+        flattened and clipped apart (the same values bit for bit; no ``(A, D)``
+        buffer, so XLA:CPU can run the adapter's step on one thread)."""
         w = self._params(params).reward
         wp, ws0 = state.world_params, state.world
         k_world, k_obs = jax.random.split(key)
@@ -282,7 +297,7 @@ class FormationEnv:
         terminated = state.terminated | failed_agent | (verdict.finished & ~time_limit)
         truncated = out_of_time & ~terminated
         done = terminated | truncated | state.done
-        obs, ctx = self._observe(wp, ws, tl, state.done, key=k_obs)
+        obs, ctx = self._observe(wp, ws, tl, state.done, key=k_obs, groups=obs_groups)
 
         dtype = self.dtype
         reward, cost = reward_mod.step_reward(w, state, ws, verdict, events, len(self.scenario.phases), dtype)

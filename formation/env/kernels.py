@@ -7,11 +7,14 @@ Promises:
   compiled once per (scenario, episode length, rewards, dtype) and shared
   by every adapter and action mode of that env.
 * A step is one device call that moves few arrays: the key, the packed
-  state (:class:`~formation.env.packing.Packer`, one buffer per dtype, or
-  buffers of at most 512 bytes where the outputs fit that too:
-  :func:`state_buffer_bytes`; donated to the call), one float32 command vector (:class:`Command`) and
-  the packed :class:`~formation.env.params.EnvParams`; everything the host
-  needs comes back as one float32 vector (:func:`unflatten_outputs`).
+  state (:class:`~formation.env.packing.Packer`, buffers of at most
+  :data:`SEQUENTIAL_BUFFER_BYTES`, donated to the call), one float32 command
+  vector (:class:`Command`) and the packed
+  :class:`~formation.env.params.EnvParams`; everything the host needs comes
+  back as one float32 vector (:func:`unflatten_outputs`), or where that is
+  over 512 bytes as pieces that are not (:func:`obs_groups`,
+  :func:`host_outputs`): then no buffer of the step's program is over
+  XLA:CPU's limit for running it on the calling thread.
 * Both programs do ``k, use = split(k)`` on the adapter's key, so the
   adapter's trajectory equals the functional env's driven by those ``use``
   keys.
@@ -133,6 +136,7 @@ def kernels(core: FormationEnv):
     """
     layout: list[Packer] = []
     command = Command(core.n_agents, core.n_thrusters)
+    groups = obs_groups(core)
     params_layout = params_packer(core)
 
     def packer(state=None) -> Packer:
@@ -142,7 +146,7 @@ def kernels(core: FormationEnv):
         if not layout:
             if state is None:
                 state = jax.eval_shape(core.reset, jax.random.PRNGKey(0))[1]
-            layout.append(Packer(state, state_buffer_bytes(core)))
+            layout.append(Packer(state, SEQUENTIAL_BUFFER_BYTES))
         return layout[0]
 
     def reset(key, params):
@@ -158,16 +162,26 @@ def kernels(core: FormationEnv):
         params = params_layout.unpack(params_buffers)
         wrench, duty, use_wrench = command.split(cmd)
         mag, sat = act_mod.thrust_command(state.world_params, wrench, duty, use_wrench, state.done)
-        obs, state, rew, term, trunc, info = core.step_command(use, state, mag, sat, params)
+        obs, state, rew, term, trunc, info = core.step_command(use, state, mag, sat, params, obs_groups=groups)
         f32 = lambda x: jnp.ravel(jnp.asarray(x, jnp.float32))
-        parts = [obs, rew, term, trunc] + [info[k] for k in AGENT_INFO] + [info[k] for k in COMMON_INFO]
-        return key, packer().pack(state), jnp.concatenate([f32(p) for p in parts])
+        parts = [rew, term, trunc] + [info[k] for k in AGENT_INFO] + [info[k] for k in COMMON_INFO]
+        if groups == 1:
+            return key, packer().pack(state), jnp.concatenate([f32(p) for p in [obs] + parts])
+        return key, packer().pack(state), tuple(f32(o) for o in obs) + (jnp.concatenate([f32(p) for p in parts]),)
 
     jit = functools.partial(jax.jit, compiler_options=compiler_options())
     reset_fn = jit(reset)
     step_fn = jit(step, donate_argnums=(1,))
     unpack = jit(lambda buffers: packer().unpack(buffers))
     return reset_fn, step_fn, unpack
+
+
+def host_outputs(flat) -> np.ndarray:
+    """The step's output vector on the host, for :func:`unflatten_outputs`:
+    its one array, or its pieces (:func:`obs_groups`) joined in order."""
+    if isinstance(flat, tuple):
+        return np.concatenate([np.asarray(p) for p in flat])
+    return np.array(flat)
 
 
 def substep_chunk(world_params) -> int:
@@ -193,13 +207,17 @@ def output_size(core: FormationEnv) -> int:
     return a * core.obs_size + (3 + len(AGENT_INFO)) * a + len(COMMON_INFO)
 
 
-def state_buffer_bytes(core: FormationEnv) -> int | None:
-    """The largest buffer of the adapter's packed state: :data:`SEQUENTIAL_BUFFER_BYTES`
-    where the step's output vector fits in it too (the program's entry can then
-    run on the calling thread: none of its buffers is larger, ``docking_v1``
-    and ``goto_v1``), else ``None`` (one buffer per dtype: more buffers would
-    cost their dispatch and leave the entry on the pool)."""
-    return SEQUENTIAL_BUFFER_BYTES if 4 * output_size(core) <= SEQUENTIAL_BUFFER_BYTES else None
+def obs_groups(core: FormationEnv) -> int:
+    """Blocks of agents whose observation rows the step computes and returns
+    apart: 1 (one output vector) where the whole output vector fits
+    :data:`SEQUENTIAL_BUFFER_BYTES`; else as few blocks as keep each block's
+    rows within it, the rest of the outputs one more piece (``rendezvous_v1``:
+    two blocks of two agents, 352 bytes each, and 29 values)."""
+    if 4 * output_size(core) <= SEQUENTIAL_BUFFER_BYTES:
+        return 1
+    row = 4 * core.obs_size
+    per = max(1, SEQUENTIAL_BUFFER_BYTES // row)
+    return -(-core.n_agents // per)
 
 
 @functools.lru_cache(maxsize=32)
@@ -221,7 +239,7 @@ def state_kernel(core: FormationEnv):
     """Jitted ``buffers -> state vector`` of :func:`kernels`' packed state
     (compiled on the first ``state()`` call only)."""
     _, example = jax.eval_shape(core.reset, jax.random.PRNGKey(0))
-    packer = Packer(example, state_buffer_bytes(core))
+    packer = Packer(example, SEQUENTIAL_BUFFER_BYTES)
     return jax.jit(lambda buffers: core.state_vector(packer.unpack(buffers)), compiler_options=compiler_options())
 
 

@@ -2,9 +2,9 @@
 
 Why: a jitted call costs a few microseconds per argument leaf on the CPU, and
 an :class:`~formation.env.EnvState` has about 60 leaves. The PettingZoo
-adapter keeps its state packed (3 buffers, or a few more of at most 512
-bytes each where that lets XLA:CPU run its step on one thread:
-``formation.env.kernels.state_buffer_bytes``) between steps, so its per-step
+adapter keeps its state packed (a few buffers of at most 512 bytes each,
+so that XLA:CPU can run its step on one thread: ``formation.env.kernels``)
+between steps, so its per-step
 dispatch costs about as much as a handful of arrays. Exact: values are
 copied, never cast.
 """

@@ -56,6 +56,7 @@ from formation.env.kernels import (
     COMMON_INFO,
     Command,
     host_key,
+    host_outputs,
     kernels,
     pack_params,
     prepare_first_step,
@@ -268,7 +269,7 @@ class FormationParallelEnv(ParallelEnv):
             self._first_step = None
         self._key, self._state, flat = self._step_fn(self._key, self._state, command, self._params_buffers)
         self._cycles += 1
-        obs, rew, term, trunc, per_agent, common = unflatten_outputs(np.array(flat), len(self.possible_agents), self._obs_size)
+        obs, rew, term, trunc, per_agent, common = unflatten_outputs(host_outputs(flat), len(self.possible_agents), self._obs_size)
         if self.max_cycles is not None and self._cycles >= self.max_cycles:
             trunc = [True] * len(trunc)  # and not terminated, below
         self._host_prev, self._host = prev, None

@@ -20,6 +20,7 @@ from formation.env.kernels import (
     COMMON_INFO,
     Command,
     host_key,
+    host_outputs,
     pack_params,
     params_packer,
     unflatten_outputs,
@@ -90,6 +91,9 @@ def test_outputs_split_by_agent():
     flat = np.concatenate([obs, *per_agent, common]).astype(np.float32)
     o, rew, term, trunc, info, com = unflatten_outputs(flat, a, d)
     np.testing.assert_array_equal(o, obs.reshape(a, d))
+    # The step's output in pieces (observation blocks, then the rest) joins to the same vector.
+    np.testing.assert_array_equal(host_outputs((flat[:d], flat[d : a * d], flat[a * d :])), flat)
+    np.testing.assert_array_equal(host_outputs(flat), flat)
     assert rew == [0.5, -1.0] and term == [True, False] and trunc == [False, True]
     assert info == {k: [k_i + 0.25, k_i + 0.75] for k_i, k in enumerate(AGENT_INFO)}
     assert com == {"phase": 2, "phase_succeeded": True, "phase_failed": False, "success": True, "failure": 3}
@@ -100,9 +104,10 @@ def test_substep_blocks_fit_the_sequential_buffer():
     included) whose ``(chunk, A)`` rows fit XLA:CPU's sequential-execution
     limit, each building its own rows of the valve pattern, wherever the
     body's ``(A, A)`` pairs fit; else 0 (the whole pattern, one loop). Its
-    packed state is split into buffers of at most that size where the
-    output vector fits it too (host-side: no compile)."""
-    from formation.env.kernels import SEQUENTIAL_BUFFER_BYTES, output_size, state_buffer_bytes, substep_chunk
+    packed state is split into buffers of at most that size, and the
+    observation rows come in blocks that fit it where the whole output
+    vector does not (host-side: no compile)."""
+    from formation.env.kernels import SEQUENTIAL_BUFFER_BYTES, obs_groups, output_size, substep_chunk
     from formation.env.packing import Packer
 
     for name in ("goto_v1", "docking_v1", "rendezvous_v1", "grid16_v1"):
@@ -120,19 +125,23 @@ def test_substep_blocks_fit_the_sequential_buffer():
         if np.dtype(wp.dtype) == np.float32:
             # 4 agents: 50 x 4 float32 rows are 800 bytes, 25 x 4 are 400; 1-2 agents: one block.
             assert chunk == {"goto_v1": 50, "docking_v1": 50, "rendezvous_v1": 25, "grid16_v1": 0}[name], name
-        limit = state_buffer_bytes(core)
-        assert (limit is not None) == (4 * output_size(core) <= SEQUENTIAL_BUFFER_BYTES), name
-        assert (limit is not None) == (name in ("goto_v1", "docking_v1")), name
+        limit = SEQUENTIAL_BUFFER_BYTES
+        groups = obs_groups(core)
+        if 4 * output_size(core) <= limit:
+            assert groups == 1, name
+        else:
+            per = -(-a // groups)
+            assert 4 * per * core.obs_size <= limit and 4 * (output_size(core) - a * core.obs_size) <= limit, name
+            if groups > 1:
+                assert 4 * -(-a // (groups - 1)) * core.obs_size > limit, name  # as few blocks as fit
+        assert groups == {"goto_v1": 1, "docking_v1": 1, "rendezvous_v1": 2}.get(name, groups), name
         packer = Packer(example, limit)
         sizes = {}
         for (b, start, n), dtype in zip(packer.slots, packer.dtypes):
             assert packer.buffer_kinds[b] == str(dtype), name
             sizes[b] = max(sizes.get(b, 0), start + n)
-        if limit is not None:
-            largest = max(math.prod(sh) * d.itemsize for sh, d in zip(packer.shapes, packer.dtypes))
-            assert all(n * np.dtype(packer.buffer_kinds[b]).itemsize <= max(limit, largest) for b, n in sizes.items()), name
-        else:
-            assert packer.buffer_kinds == packer.kinds, name  # one buffer per dtype
+        largest = max(math.prod(sh) * d.itemsize for sh, d in zip(packer.shapes, packer.dtypes))
+        assert all(n * np.dtype(packer.buffer_kinds[b]).itemsize <= max(limit, largest) for b, n in sizes.items()), name
 
 
 def test_packer_layout_unchanged_without_a_limit():
