@@ -48,6 +48,11 @@ from formation.world.params import WorldParams, check_agent_axis, tilt_accel_m_s
 from formation.world.state import StepEvents, SubstepTrace, WorldState
 
 
+#: XLA:CPU runs a computation on the calling thread only when every buffer it
+#: touches is at most this many bytes (``formation.env.kernels.SEQUENTIAL_BUFFER_BYTES``).
+_SEQUENTIAL_BYTES = 512
+
+
 def step(
     params: WorldParams, state: WorldState, magnitude_n: Magnitudes, *, key: PRNGKeyArray, in_use=None
 ) -> tuple[WorldState, StepEvents]:
@@ -147,7 +152,16 @@ def step(
     # largest substep's force, which the looser "every valve that opens at
     # all" bound is not: opposed or couple-forming valves add up in it, and
     # fewer steps passed the test), unless a command delay mixes two steps.
-    if d == 0:
+    if d == 0 and params.substep_chunk and a * n * n * jnp.dtype(dtype).itemsize > _SEQUENTIAL_BYTES:
+        # Small programs (the adapter): slider by slider, so that the bound's
+        # (A, N, N) valve sets are no buffer over XLA:CPU's sequential limit.
+        # Only which loop runs depends on the bound, and both loops give the
+        # same bits where it clears the step (formation.world.substeps).
+        one = lambda x, i: x[i : i + 1]  # noqa: E731
+        force_n = jnp.concatenate(
+            [pattern_force_bound_n(magnitude_n[i : i + 1], jax.tree.map(lambda x: one(x, i), th), coef[i : i + 1], timing) for i in range(a)]
+        )
+    elif d == 0:
         force_n = pattern_force_bound_n(magnitude_n, th, coef, timing)
     else:
         force_n = force_bound_n(is_open, coef)
