@@ -194,3 +194,45 @@ def test_adapter_in_substep_blocks_flies_the_functional_env():
                 assert term_a[a] == bool(term_f[i])
         if not env.agents:
             break
+
+
+def _buffers_over(hlo_text: str, limit: int) -> list[str]:
+    """Instructions of an optimized HLO module, outside fused computations,
+    whose result (a tuple's parts each) is over ``limit`` bytes: what keeps
+    XLA:CPU's thunk executor off the calling thread (tuples, their elements,
+    bitcasts and constants are no thunk's buffers of their own)."""
+    import re
+
+    itemsize = {"f32": 4, "s32": 4, "u32": 4, "pred": 1, "f64": 8, "s64": 8, "u64": 8, "u8": 1, "s8": 1, "bf16": 2, "f16": 2}
+    fused = set(re.findall(r"calls=%?([\w.\-]+)", hlo_text))
+    over, current = [], None
+    for line in hlo_text.splitlines():
+        head = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
+        if head:
+            current = head.group(1)
+            continue
+        inst = re.match(r"\s*(?:ROOT )?%?([\w.\-]+) = (.*?) ([\w\-]+)\(", line)
+        if current is None or current in fused or not inst or inst.group(3) in ("tuple", "get-tuple-element", "bitcast", "constant"):
+            continue
+        for dtype, dims in re.findall(r"\b(f32|s32|u32|pred|f64|s64|u64|u8|s8|bf16|f16)\[([\d,]*)\]", inst.group(2)):
+            if itemsize[dtype] * math.prod(int(d) for d in dims.split(",") if d) > limit:
+                over.append(f"{current}: {inst.group(1)} {dtype}[{dims}]")
+    return over
+
+
+@pytest.mark.slow  # compiles the adapter's rendezvous_v1 and docking_v1 steps
+@pytest.mark.parametrize("name", ["docking_v1", "rendezvous_v1"])
+def test_adapter_step_runs_on_one_thread(name):
+    """No computation of the adapter's step touches a buffer over
+    :data:`~formation.env.kernels.SEQUENTIAL_BUFFER_BYTES` (XLA:CPU then runs
+    the whole program on the calling thread, 1.3-1.5x less CPU a step than on
+    its pool: docs/performance.md, "The PettingZoo step")."""
+    from formation.env import parallel_env
+    from formation.env.kernels import SEQUENTIAL_BUFFER_BYTES
+
+    env = parallel_env(scenario=name, action_mode="wrench")
+    env.reset(seed=0)
+    text = env._step_fn.lower(env._key, env._state, env._empty_command, env._params_buffers).compile().as_text()
+    assert _buffers_over(text, SEQUENTIAL_BUFFER_BYTES) == []
+    # The check sees such buffers where they are: the packed state unsplit.
+    assert _buffers_over(text, 64)
