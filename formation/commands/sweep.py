@@ -47,6 +47,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--address", default=None, metavar="ADDR", help="Ray cluster address (default: start a local Ray)")
     p.add_argument("--connect-timeout", type=args_.positive_float, default=None, metavar="S",
                    help=f"give up on --address after S seconds (default {CONNECT_TIMEOUT_S:g})")
+    p.add_argument("--threads", type=args_.positive_int, default=None, metavar="K",
+                   help="local backend: chunks flown at once (default $FORMATION_SWEEP_THREADS, "
+                   "else the usable CPUs, at most 4; 1: one at a time)")
     p.add_argument("--num-cpus", type=args_.positive_int, default=None, metavar="C", help="CPUs of a local Ray (default: all)")
     p.add_argument("--resume", action="store_true", help="continue the interrupted sweep in OUT.parts/")
     p.add_argument("--trajectories", default=None, metavar="IDS",

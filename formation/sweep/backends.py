@@ -7,6 +7,12 @@ Promises:
   save it at once.
 * The columns of a chunk depend only on the :class:`~formation.sweep.spec.SweepSpec`
   and the run ids, never on the backend, the worker or the order.
+* The local backend flies up to :func:`local_threads` chunks at once, each
+  from its own thread on the one compiled executable (XLA:CPU runs a chunk's
+  flight mostly on one of its pool's threads, so one chunk at a time leaves a
+  second core idle). The rows do not change: each chunk is the same program
+  on the same inputs. ``FORMATION_SWEEP_THREADS`` (or ``--threads``) sets
+  the count; ``1`` flies one chunk at a time.
 * Ray is optional. Without it, asking for it raises a ``ValueError`` that says
   ``pip install "formation[ray]"``.
 * Joining a cluster (``--address host:port``) first checks that something
@@ -21,6 +27,7 @@ from __future__ import annotations
 
 import os
 import threading
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from typing import Callable, Iterable, Iterator
 
 import numpy as np
@@ -59,11 +66,71 @@ def _init_with_timeout(ray, timeout_s: float, **kwargs) -> None:
         raise exc
 
 
-def run_local(spec: SweepSpec, chunks: Iterable[tuple[int, int]]) -> Iterator[ChunkResult]:
-    """Run the chunks one after another in this process."""
+#: Environment variable: chunks the local backend flies at once (``1``: one at a time).
+THREADS_ENV = "FORMATION_SWEEP_THREADS"
+#: Default cap on concurrent local chunks. Source: measured on 2 cores only
+#: (docs/performance.md, "Monte Carlo"); kept low so that a many-core
+#: machine does not hold many chunks' buffers at once.
+MAX_LOCAL_THREADS = 4
+
+
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def local_threads(threads: int | None = None) -> int:
+    """How many chunks the local backend flies at once.
+
+    ``threads`` (``--threads``) if given, else ``FORMATION_SWEEP_THREADS``, else
+    the usable CPUs capped at :data:`MAX_LOCAL_THREADS`; never below 1.
+
+    Raises:
+        ValueError: ``FORMATION_SWEEP_THREADS`` is not a positive integer.
+    """
+    if threads is None:
+        text = os.environ.get(THREADS_ENV, "").strip()
+        if text:
+            try:
+                threads = int(text)
+            except ValueError:
+                threads = 0
+            if threads < 1:
+                raise ValueError(f"{THREADS_ENV}={text!r}: expected a positive integer")
+    if threads is None:
+        threads = min(usable_cpus(), MAX_LOCAL_THREADS)
+    return max(1, int(threads))
+
+
+def run_local(spec: SweepSpec, chunks: Iterable[tuple[int, int]], threads: int | None = None) -> Iterator[ChunkResult]:
+    """Run the chunks in this process, up to :func:`local_threads` at once,
+    yielding each as it finishes."""
     runner = get_runner(spec)
-    for start, stop in chunks:
-        yield start, stop, runner(start, stop)
+    pending = list(chunks)[::-1]
+    n = min(local_threads(threads), len(pending))
+    if n <= 1:
+        while pending:
+            start, stop = pending.pop()
+            yield start, stop, runner(start, stop)
+        return
+    pool = ThreadPoolExecutor(n, thread_name_prefix="formation-sweep")
+    in_flight: dict = {}
+    try:
+        while pending or in_flight:
+            while pending and len(in_flight) < n:
+                start, stop = pending.pop()
+                in_flight[pool.submit(runner, start, stop)] = (start, stop)
+            ready, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+            for future in sorted(ready, key=in_flight.get):
+                start, stop = in_flight.pop(future)
+                yield start, stop, future.result()
+    finally:
+        for future in in_flight:
+            future.cancel()
+        pool.shutdown(wait=True)  # a running chunk cannot be stopped: at most n chunks' time
 
 
 def _ray_chunk(spec: SweepSpec, start: int, stop: int) -> tuple[str, Columns]:
@@ -161,12 +228,15 @@ def check_backend(name: str, address: str | None = None, connect_timeout_s: floa
 
 
 def make_backend(name: str, address: str | None = None, num_cpus: int | None = None,
-                 connect_timeout_s: float | None = None) -> tuple[Callable, Callable]:
-    """``(run, close)`` for a backend name; ``run(spec, chunks)`` yields finished chunks."""
+                 connect_timeout_s: float | None = None, threads: int | None = None) -> tuple[Callable, Callable]:
+    """``(run, close)`` for a backend name; ``run(spec, chunks)`` yields finished chunks.
+
+    ``threads``: chunks the local backend flies at once (:func:`local_threads`);
+    a Ray worker flies one chunk at a time."""
     if name == "local":
         if address:
             raise ValueError("--address needs --backend ray")
-        return run_local, lambda: None
+        return (lambda spec, chunks: run_local(spec, chunks, threads)), lambda: None
     if name == "ray":
         backend = RayBackend(address=address, num_cpus=num_cpus, connect_timeout_s=connect_timeout_s)
         return backend.run, backend.close

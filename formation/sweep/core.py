@@ -25,7 +25,7 @@ import numpy as np
 import formation
 from formation.progress import Status, status_line
 from formation.sweep import store
-from formation.sweep.backends import check_backend, make_backend
+from formation.sweep.backends import check_backend, local_threads, make_backend
 from formation.sweep.runner import get_runner, prepare, record_runs
 from formation.sweep.spec import SweepSpec
 from formation.sweep.stats import Summary, summarize
@@ -102,6 +102,7 @@ def run_sweep(
     progress: bool = True,
     interrupt_after: int | None = None,
     connect_timeout_s: float | None = None,
+    threads: int | None = None,
 ) -> SweepResult:
     """Fly ``spec.n_runs`` dispersed runs and write them to ``out``.
 
@@ -121,6 +122,9 @@ def run_sweep(
         interrupt_after: testing hook: raise ``KeyboardInterrupt`` after this
             many chunks are saved (simulates Ctrl-C).
         connect_timeout_s: how long to wait for the Ray cluster at ``address``.
+        threads: chunks the local backend flies at once (default
+            ``FORMATION_SWEEP_THREADS``, else the usable CPUs, at most 4);
+            the rows are the same for any count.
 
     Returns:
         A :class:`SweepResult`.
@@ -133,6 +137,8 @@ def run_sweep(
     prepare(spec)  # validate scenario + overrides before anything starts
     out = store.check_out(out)
     check_backend(backend, address, connect_timeout_s)
+    if backend == "local":
+        local_threads(threads)  # a bad FORMATION_SWEEP_THREADS fails before any run
     manifest = manifest_for(spec, trajectories)
     parts = store.Parts.open(out, manifest, resume=resume)
     if resume:
@@ -155,7 +161,7 @@ def run_sweep(
                                  f"({spec.batch_size} runs per chunk)", enabled=progress) as st:
                     get_runner(spec).compile()
                 compile_s = st.elapsed or 0.0
-                run, close = make_backend(backend)
+                run, close = make_backend(backend, threads=threads)
             else:
                 # The workers compile on their first chunk: say so until it arrives.
                 waiting = Status(f"{spec.scenario_name}: starting Ray; the workers compile, then fly",

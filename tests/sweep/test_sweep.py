@@ -64,12 +64,28 @@ def test_file_metadata(reference):
     assert not parts_dir(reference.path).exists()
 
 
-def test_chunk_size_does_not_change_rows(reference, tmp_path):
-    # 22 runs in chunks of 8, 8 and 6 (the last padded to 8).
+@pytest.mark.parametrize("threads", [1, 3])
+def test_chunk_size_does_not_change_rows(reference, tmp_path, threads):
+    # 22 runs in chunks of 8, 8 and 6 (the last padded to 8), flown one at a
+    # time or all three at once from threads (the same compiled batch of 8).
     s = spec(chunk_size=8)
     assert s.batch_size == 8 and s.chunks(np.arange(N_RUNS))[-1] == (16, 22)
-    res = run_sweep(s, tmp_path / "c8.parquet", progress=False)
+    res = run_sweep(s, tmp_path / "c8.parquet", progress=False, threads=threads)
     assert_same_rows(reference.columns, res.columns)
+
+
+def test_local_threads(monkeypatch):
+    from formation.sweep.backends import MAX_LOCAL_THREADS, THREADS_ENV, local_threads, usable_cpus
+
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    assert local_threads() == min(usable_cpus(), MAX_LOCAL_THREADS) >= 1
+    assert local_threads(1) == 1 and local_threads(6) == 6
+    monkeypatch.setenv(THREADS_ENV, "1")
+    assert local_threads() == 1 and local_threads(2) == 2  # the argument wins
+    for bad in ("0", "two"):
+        monkeypatch.setenv(THREADS_ENV, bad)
+        with pytest.raises(ValueError, match=THREADS_ENV):
+            local_threads()
 
 
 def test_summary_rate_is_the_rows_mean(reference):

@@ -29,7 +29,7 @@ def sweep(args):
     result = run_sweep(
         spec, args.out, backend=args.backend, address=args.address, num_cpus=args.num_cpus,
         resume=args.resume, trajectories=trajectories, progress=not args.quiet,
-        connect_timeout_s=args.connect_timeout,
+        connect_timeout_s=args.connect_timeout, threads=args.threads,
     )
     print(format_summary(result.summary))
     print(f"\nwrote {result.path} ({spec.n_runs} rows; {result.timing_line()})")
