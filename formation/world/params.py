@@ -134,11 +134,15 @@ class WorldParams:
             (1 resolves any two-body contact exactly; more help dense clusters).
         trace_substeps: static; if True, :class:`~formation.world.StepEvents`
             carries per-substep states and valve patterns (memory ``S x A``).
-        substep_chunk: static; ``0`` runs a control step's ``S`` substeps as one
-            loop, ``c`` (a divisor of ``S``) as ``S / c`` blocks of ``c``: the same
-            substeps in the same order, bit for bit. A layout option of the
-            compiled program, not of the model (the PettingZoo adapter sets it:
-            ``formation.env.kernels.substep_chunk``). DESIGN default: 0.
+        substep_chunk: static; ``0`` builds the step's whole ``(S, A, N)``
+            valve pattern once and runs the ``S`` substeps as one loop (batched
+            rollouts, sweeps); ``c`` (a divisor of ``S``, ``S`` itself included)
+            runs ``S / c`` blocks of ``c`` substeps, each building its own valve
+            rows (``formation.world.substeps.ValveCommand``): the same states bit
+            for bit in ``"pwm"`` actuation, the mean thrust summed block by block.
+            A layout option of the compiled program, not of the model (the
+            PettingZoo adapter sets it: ``formation.env.kernels.substep_chunk``).
+            DESIGN default: 0.
     """
 
     slider: SliderParams
