@@ -14,6 +14,10 @@ Promises:
 * Below the threshold, without ``index``, or without ``vmap``: ``fn(*args)``,
   the same program as before. Derivatives are the plain call's (forward and
   reverse).
+* :data:`SEQUENTIAL_BUFFER_BYTES` is XLA:CPU's other buffer rule, the size up
+  to which a computation runs on the calling thread (the PettingZoo adapter's
+  small programs are laid out to it: ``formation.env.kernels``,
+  ``formation.world.step``).
 
 Why (``docs/performance.md``, "The world step"): XLA:CPU emits one loop
 fusion per output of the substep's loop body, and each fusion re-evaluates
@@ -29,6 +33,14 @@ import functools
 import math
 
 import jax
+
+#: XLA:CPU runs a computation (the program, a loop body, a branch) on the
+#: calling thread, thunk after thunk, when every buffer its thunks touch is at
+#: most this many bytes (the thunk executor's fixed
+#: ``execute_sequential_buffer_threshold``); above it, ready thunks go to its
+#: thread pool, whose hand-offs and spinning workers cost more than tiny
+#: kernels (``docs/performance.md``, "The PettingZoo step").
+SEQUENTIAL_BUFFER_BYTES = 512
 
 #: Smallest ``vmap`` batch (elements of the largest batched operand) whose
 #: stages run into buffers of their own (:func:`buffered`). DESIGN: measured

@@ -198,9 +198,10 @@ class FormationEnv:
         # The agents' rows in `groups` blocks, each flattened and clipped on
         # its own (the same elementwise values): no (A, D) buffer.
         a = self.n_agents
+        per = -(-a // groups)  # agents per block
         rows = []
-        for lo in range(0, a, -(-a // groups)):
-            hi = min(a, lo + -(-a // groups))
+        for lo in range(0, a, per):
+            hi = min(a, lo + per)
             cut = lambda x: x[lo:hi] if jnp.ndim(x) >= 1 and jnp.shape(x)[0] == a else x  # noqa: E731
             obs = observe.flatten(jax.tree.map(cut, raw), jax.tree.map(cut, ctx), wp.table.size_m, self.duration_s, done[lo:hi])
             rows.append(bounds.clip_observation(obs, self.scenario, self.n_slots))

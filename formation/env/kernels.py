@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from formation.buffered import SEQUENTIAL_BUFFER_BYTES
 from formation.cache import collector_paused
 from formation.env import actions as act_mod
 from formation.env.functional import FormationEnv
@@ -57,13 +58,6 @@ COMMON_FLAGS = ("phase_succeeded", "phase_failed", "success")
 #: run it as fast, with outputs equal bit for bit (``docs/performance.md``,
 #: "The PettingZoo step").
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
-#: XLA:CPU runs a computation (the program, a loop body, a branch) on the
-#: calling thread, thunk after thunk, when every buffer its thunks touch is at
-#: most this many bytes (the thunk executor's fixed
-#: ``execute_sequential_buffer_threshold``); above it, ready thunks go to its
-#: thread pool, whose hand-offs and spinning workers cost more than these
-#: tiny kernels (``docs/performance.md``, "The PettingZoo step").
-SEQUENTIAL_BUFFER_BYTES = 512
 
 
 @dataclasses.dataclass(frozen=True)

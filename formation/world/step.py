@@ -39,6 +39,7 @@ from jaxtyping import PRNGKeyArray
 from formation import pwm
 from formation import slider as slider_model
 from formation.allocation import allocate
+from formation.buffered import SEQUENTIAL_BUFFER_BYTES
 from formation.shapes import AgentInts, Magnitudes, Wrench
 from formation.thrusters import directed_motion_command
 from formation.world import broadphase, latch, substeps
@@ -46,11 +47,6 @@ from formation.world.contact import separation_m
 from formation.world.freeflight import force_bound_n, free_flight, pattern_force_bound_n
 from formation.world.params import WorldParams, check_agent_axis, tilt_accel_m_s2
 from formation.world.state import StepEvents, SubstepTrace, WorldState
-
-
-#: XLA:CPU runs a computation on the calling thread only when every buffer it
-#: touches is at most this many bytes (``formation.env.kernels.SEQUENTIAL_BUFFER_BYTES``).
-_SEQUENTIAL_BYTES = 512
 
 
 def step(
@@ -152,14 +148,13 @@ def step(
     # largest substep's force, which the looser "every valve that opens at
     # all" bound is not: opposed or couple-forming valves add up in it, and
     # fewer steps passed the test), unless a command delay mixes two steps.
-    if d == 0 and params.substep_chunk and a * n * n * jnp.dtype(dtype).itemsize > _SEQUENTIAL_BYTES:
+    if d == 0 and params.substep_chunk and a * n * n * jnp.dtype(dtype).itemsize > SEQUENTIAL_BUFFER_BYTES:
         # Small programs (the adapter): slider by slider, so that the bound's
         # (A, N, N) valve sets are no buffer over XLA:CPU's sequential limit.
         # Only which loop runs depends on the bound, and both loops give the
         # same bits where it clears the step (formation.world.substeps).
-        one = lambda x, i: x[i : i + 1]  # noqa: E731
         force_n = jnp.concatenate(
-            [pattern_force_bound_n(magnitude_n[i : i + 1], jax.tree.map(lambda x: one(x, i), th), coef[i : i + 1], timing) for i in range(a)]
+            [pattern_force_bound_n(*jax.tree.map(lambda x: x[i : i + 1], (magnitude_n, th, coef)), timing) for i in range(a)]
         )
     elif d == 0:
         force_n = pattern_force_bound_n(magnitude_n, th, coef, timing)

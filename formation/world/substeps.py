@@ -209,6 +209,12 @@ def _interactions(params: WorldParams, kin, grounded, carry: WorldCarry, group, 
     return kin, lost_after, carry
 
 
+def _check_chunk(s: int, chunk: int) -> None:
+    """``substep_chunk`` must divide the control step's ``S`` substeps."""
+    if s % chunk:
+        raise ValueError(f"substep_chunk {chunk} must divide the {s} substeps of a control step")
+
+
 def _scan(one, init, xs, chunk: int):
     """``lax.scan(one, init, xs)`` over the ``S`` substeps, or (``0 < chunk < S``,
     ``WorldParams.substep_chunk``) nested scans over ``S / chunk`` blocks of
@@ -221,8 +227,7 @@ def _scan(one, init, xs, chunk: int):
     s = jax.tree.leaves(xs)[0].shape[0]
     if not 0 < chunk < s:
         return jax.lax.scan(one, init, xs)
-    if s % chunk:
-        raise ValueError(f"substep_chunk {chunk} must divide the {s} substeps of a control step")
+    _check_chunk(s, chunk)
     blocks = jax.tree.map(lambda x: x.reshape((s // chunk, chunk) + x.shape[1:]), xs)
     carry, ys = jax.lax.scan(lambda c, b: jax.lax.scan(one, c, b), init, blocks)
     return carry, jax.tree.map(lambda y: y.reshape((s,) + y.shape[2:]), ys)
@@ -254,8 +259,7 @@ def _loop(one, init, valves, drive, params: WorldParams, coef, thrust_per_open):
         carry, ys = _scan(one, init, _indexed(drive), params.substep_chunk)
         return carry, _pattern_sums(valves, ys, dtype, trace)
     s, chunk = params.slider.timing.substeps_per_control, params.substep_chunk
-    if s % chunk:
-        raise ValueError(f"substep_chunk {chunk} must divide the {s} substeps of a control step")
+    _check_chunk(s, chunk)
 
     def block(carry, first):
         index = first + jnp.arange(chunk, dtype=jnp.int32)
