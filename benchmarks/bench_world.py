@@ -8,7 +8,12 @@ control steps in ``lax.scan``, compile excluded (one warm-up call), best of
 ``--repeats`` wall-clock runs, every timing ending with ``block_until_ready``:
 
 * ``world``: ``formation.world.step`` vmapped over environments (PWM, air,
-  noise, grounding, contacts, edges: the whole model);
+  noise, grounding, contacts, edges: the whole model), the jitted rollout
+  flown by ``formation.world.in_pieces`` (the batch in ``k`` equal pieces at
+  once from ``k`` threads, ``k`` up to ``--pieces``, default the usable CPUs:
+  what a user of the batched world calls), and beside it the same rollout
+  called whole ("one program"); each table has its own keys, so both give
+  the same bits;
 * kernel **a**: RK4 of the same equations on six separate ``(n,)`` arrays
   (structure of arrays, inertial velocities), a constant body wrench, cos/sin
   of the heading at every RK4 stage;
@@ -16,7 +21,11 @@ control steps in ``lax.scan``, compile excluded (one warm-up call), best of
   rotated by each stage's small angle (5th-order series, exact to float32),
   recomputed from the heading once per control step;
 * VMAS ``navigation`` (agent-steps/s, one physics step each) if ``vmas`` is
-  importable.
+  importable: the faster of one environment of all the envs and ``k`` of
+  ``envs / k`` stepped at once from ``k`` threads (torch's default threads).
+
+The kernels are timed whole and in pieces, the faster counting; every
+variant of a row is timed alternately.
 
 The headline is ``world / ceiling`` in agent-substeps/s. ``--scaling`` adds a
 table of agents per table (4, 32, 256; tables grown to keep the density),
@@ -26,7 +35,7 @@ the share of the substep spent on contacts (against the same rollout traced
 with the contact gate closed), in CPU time, and how often the broad phase
 falls back to all pairs over a random rollout of 256 sliders per table.
 
-Usage: ``python benchmarks/bench_world.py [--steps N] [--repeats R] [--grid 256x4,...] [--scaling]``
+Usage: ``python benchmarks/bench_world.py [--steps N] [--repeats R] [--grid 256x4,...] [--pieces K] [--scaling]``
 """
 
 from __future__ import annotations
@@ -45,7 +54,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from common import machine  # noqa: E402
 
-from formation.world import default_world_params, initial_world_state, step  # noqa: E402
+from formation.world import default_pieces, default_world_params, in_pieces, initial_world_state, step  # noqa: E402
+from formation.world.pieces import split_count  # noqa: E402
 
 SUBSTEPS = 50
 DT_S = 0.01
@@ -72,17 +82,29 @@ def table_states(n_envs: int, n_agents: int, rng: np.random.Generator, size_m: f
 
 
 def best_time(fn, *args, repeats: int) -> float:
-    jax.block_until_ready(fn(*args))  # compile + warm-up
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+    return best_times([fn], *args, repeats=repeats)[0]
+
+
+def best_times(fns, *args, repeats: int) -> list[float]:
+    """Best wall-clock time of each of ``fns`` on ``args``, timed alternately
+    (one warm-up call each first: compile excluded)."""
+    for fn in fns:
         jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t0)
+    best = [float("inf")] * len(fns)
+    for _ in range(repeats):
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            best[i] = min(best[i], time.perf_counter() - t0)
     return best
 
 
-def world_rate(n_envs, n_agents, n_steps, repeats, *, size_m=4.0, touching=False) -> float:
-    """Agent-substeps/s of the world."""
+def world_rate(n_envs, n_agents, n_steps, repeats, *, size_m=4.0, touching=False, pieces=None) -> tuple[float, float]:
+    """Agent-substeps/s of the world: the rollout flown by
+    ``formation.world.in_pieces`` (``pieces`` from as many threads, default
+    the usable CPUs; what a user of the batched world calls), and the same
+    rollout called whole (one program). Each table's keys are its own (split
+    per control step inside the rollout), so the two give the same bits."""
     params = default_world_params(n_agents, size_m=(size_m, size_m))
     rng = np.random.default_rng(0)
     states = jnp.asarray(table_states(n_envs, n_agents, rng, size_m, touching), jnp.float32)
@@ -94,14 +116,18 @@ def world_rate(n_envs, n_agents, n_steps, repeats, *, size_m=4.0, touching=False
     batched = jax.vmap(lambda s, c, k: step(params, s, c, key=k)[0])
 
     @jax.jit
-    def rollout(state, command, key):
-        def body(s, k):
-            return batched(s, command, jax.random.split(k, n_envs)), None
+    def rollout(state, command, keys):
+        def body(carry, _):
+            s, ks = carry
+            ks = jax.vmap(jax.random.split)(ks)  # (E, 2): the next keys, this step's
+            return (batched(s, command, ks[:, 1]), ks[:, 0]), None
 
-        return jax.lax.scan(body, state, jax.random.split(key, n_steps))[0]
+        return jax.lax.scan(body, (state, keys), None, length=n_steps)[0][0]
 
-    t = best_time(rollout, state, command, jax.random.key(0), repeats=repeats)
-    return n_envs * n_agents * n_steps * SUBSTEPS / t
+    keys = jax.random.split(jax.random.key(0), n_envs)
+    t_pieces, t_one = best_times([in_pieces(rollout, pieces), rollout], state, command, keys, repeats=repeats)
+    n = n_envs * n_agents * n_steps * SUBSTEPS
+    return n / t_pieces, n / t_one
 
 
 def _kernel_inputs(n, rng):
@@ -188,37 +214,56 @@ def kernel_b(z, w, n_steps):
     return jax.lax.scan(control, z, None, length=n_steps)[0]
 
 
-def kernel_rate(kernel, n, n_steps, repeats, shape: tuple[int, ...] | None = None) -> float:
+def kernel_rate(kernel, n, n_steps, repeats, shape: tuple[int, ...] | None = None, pieces=None) -> float:
     """Agent-substeps/s of a bare kernel over ``n`` sliders, its arrays of
     ``shape`` (default flat ``(n,)``; the world's ``(envs, agents)`` runs at
-    half speed at 4 agents: a minor dimension of 4 fills half an AVX2 register)."""
+    half speed at 4 agents: a minor dimension of 4 fills half an AVX2 register):
+    the faster of the kernel called whole and flown in pieces as the world."""
     z, w = _kernel_inputs(n, np.random.default_rng(1))
     if shape is not None:
         z, w = (tuple(v.reshape(shape) for v in group) for group in (z, w))
-    fn = jax.jit(kernel, static_argnums=(2,))
-    t = best_time(fn, z, w, n_steps, repeats=repeats)
-    return n * n_steps * SUBSTEPS / t
+    fn = jax.jit(lambda z, w: kernel(z, w, n_steps))
+    return n * n_steps * SUBSTEPS / min(best_times([fn, in_pieces(fn, pieces)], z, w, repeats=repeats))
 
 
-def vmas_rate(n_envs: int, n_agents: int, n_steps: int, repeats: int = 1) -> float:
-    """Agent-steps per second of VMAS navigation (torch, CPU): best of
-    ``repeats`` runs of ``n_steps`` after three warm-up steps, as the world's
-    best of ``--repeats``."""
+def vmas_rate(n_envs: int, n_agents: int, n_steps: int, repeats: int = 1, pieces: int | None = None) -> tuple[float, int]:
+    """Agent-steps per second of VMAS navigation (torch, CPU, its default
+    threads) and how it ran: the faster of one environment of ``n_envs`` and
+    ``k`` environments of ``n_envs / k`` stepped at once from ``k`` threads
+    (``k`` as the world's pieces; 1 when the batch does not split); best of
+    ``repeats`` runs of ``n_steps`` after three warm-up steps, alternated."""
+    from concurrent.futures import ThreadPoolExecutor
+
     import torch
     import vmas
 
-    env = vmas.make_env("navigation", num_envs=n_envs, device="cpu", n_agents=n_agents, continuous_actions=True)
-    env.reset()
-    actions = [torch.zeros((n_envs, 2)) for _ in range(n_agents)]
-    for _ in range(3):
-        env.step(actions)
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+    def make(n):
+        env = vmas.make_env("navigation", num_envs=n, device="cpu", n_agents=n_agents, continuous_actions=True)
+        env.reset()
+        actions = [torch.zeros((n, 2)) for _ in range(n_agents)]
+        for _ in range(3):
+            env.step(actions)
+        return env, actions
+
+    def run(env, actions):
         for _ in range(n_steps):
             env.step(actions)
-        best = min(best, time.perf_counter() - t0)
-    return n_envs * n_agents * n_steps / best
+
+    k = split_count(n_envs, pieces)
+    whole = make(n_envs)
+    ways = {1: lambda: run(*whole)}
+    if k > 1:
+        parts = [make(n_envs // k) for _ in range(k)]
+        pool = ThreadPoolExecutor(k)
+        ways[k] = lambda: [f.result() for f in [pool.submit(run, *p) for p in parts]]
+    best = dict.fromkeys(ways, float("inf"))
+    for _ in range(repeats):
+        for way, fn in ways.items():
+            t0 = time.perf_counter()
+            fn()
+            best[way] = min(best[way], time.perf_counter() - t0)
+    way = min(best, key=best.get)
+    return n_envs * n_agents * n_steps / best[way], way
 
 
 # ----------------------------------------------------------- scaling table
@@ -353,29 +398,39 @@ def main() -> None:
     ap.add_argument("--grid", default=None, help="comma-separated ENVSxAGENTS, e.g. 256x4,4096x4")
     ap.add_argument("--scaling", action="store_true", help="also the agents-per-table scaling table")
     ap.add_argument("--no-vmas", action="store_true")
+    ap.add_argument("--pieces", type=int, default=None, help="pieces (threads) the world and the kernels fly in (default: usable CPUs, at most 4)")
     args = ap.parse_args()
     grid = GRID if args.grid is None else tuple(tuple(int(v) for v in g.split("x")) for g in args.grid.split(","))
     have_vmas = not args.no_vmas and importlib.util.find_spec("vmas") is not None
-    print(f"# {machine()}; float32; best of {args.repeats}")
+    pieces = default_pieces() if args.pieces is None else args.pieces
+    print(f"# {machine()}; float32; best of {args.repeats}, alternated")
     print("# as/s = agent-substeps per second (10 ms each); a = RK4 with cos/sin per stage; b = carried rotation (ceiling),")
     print("# flat (n,) arrays (the headline) and shaped as the world's (envs, agents) arrays (b EA)")
-    head = "| envs x agents | world as/s | kernel a as/s | ceiling b as/s | b EA as/s | world / a | world / b EA | **world / ceiling** |"
-    sep = "|---|---:|---:|---:|---:|---:|---:|---:|"
+    print(f"# world: the jitted rollout flown by formation.world.in_pieces, the batch in k equal pieces at once from k threads")
+    print(f"# (k = the largest divisor of envs up to {pieces}: what a user of the batched world calls); 'one program': the same")
+    print("# rollout called whole. Kernels a, b: the faster of whole and in pieces.")
+    head = "| envs x agents | k | world as/s | one program as/s | kernel a as/s | ceiling b as/s | b EA as/s | world / a | world / b EA | **world / ceiling** |"
+    sep = "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     if have_vmas:
-        head += " VMAS agent-steps/s | world / VMAS |"
-        sep += "---:|---:|"
+        import torch
+
+        print(f"# VMAS: torch {torch.__version__}, {torch.get_num_threads()} intra-op threads; the faster of one env and k envs of envs/k")
+        print("# stepped at once from k threads (its 'k' column says which ran faster)")
+        head += " VMAS agent-steps/s | VMAS k | world / VMAS |"
+        sep += "---:|---:|---:|"
     print(head)
     print(sep, flush=True)
     for e, a in grid:
         steps = _steps(e * a, args.steps)
-        w = world_rate(e, a, steps, args.repeats)
-        ka = kernel_rate(kernel_a, e * a, steps, args.repeats)
-        kb = kernel_rate(kernel_b, e * a, steps, args.repeats)
-        kb_ea = kernel_rate(kernel_b, e * a, steps, args.repeats, shape=(e, a))
-        row = f"| {e} x {a} | {w:.3g} | {ka:.3g} | {kb:.3g} | {kb_ea:.3g} | {w / ka:.2f} | {w / kb_ea:.3f} | **{w / kb:.3f}** |"
+        w, w_one = world_rate(e, a, steps, args.repeats, pieces=pieces)
+        ka = kernel_rate(kernel_a, e * a, steps, args.repeats, pieces=pieces)
+        kb = kernel_rate(kernel_b, e * a, steps, args.repeats, pieces=pieces)
+        kb_ea = kernel_rate(kernel_b, e * a, steps, args.repeats, shape=(e, a), pieces=pieces)
+        row = (f"| {e} x {a} | {split_count(e, pieces)} | {w:.3g} | {w_one:.3g} | {ka:.3g} | {kb:.3g} | {kb_ea:.3g} "
+               f"| {w / ka:.2f} | {w / kb_ea:.3f} | **{w / kb:.3f}** |")
         if have_vmas:
-            v = vmas_rate(e, a, 20, args.repeats)
-            row += f" {v:.3g} | {w / v:.1f}x |"
+            v, v_way = vmas_rate(e, a, 20, args.repeats, pieces=pieces)
+            row += f" {v:.3g} | {v_way} | {w / v:.1f}x |"
         print(row, flush=True)
     if args.scaling:
         scaling_table(args.steps or 4, args.repeats)

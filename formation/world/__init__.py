@@ -8,6 +8,9 @@ Written for one environment; ``jax.vmap`` over environments::
     state = initial_world_state(params, states, 200.0)
     state, events = step(params, state, magnitude_n, key=key)
     obs = sense(params, state, key=key)
+
+A jitted batched program flies as pieces of its batch from as many threads
+at once (``in_pieces``: both cores busy at one core's CPU cost).
 """
 
 from formation.world.contact import bumper_edges, disc_contacts, drop_edges
@@ -25,6 +28,7 @@ from formation.world.params import (
     default_world_params,
     tilt_accel_m_s2,
 )
+from formation.world.pieces import default_pieces, in_pieces
 from formation.world.sensing import Observation, sense, visible, wrap_angle
 from formation.world.state import StepEvents, SubstepTrace, WorldState, initial_world_state
 from formation.world.step import step, step_motion, step_wrench
@@ -43,11 +47,13 @@ __all__ = [
     "agent_slider_params",
     "bumper_edges",
     "default_disturbance",
+    "default_pieces",
     "default_sensing",
     "default_table",
     "default_world_params",
     "disc_contacts",
     "drop_edges",
+    "in_pieces",
     "initial_world_state",
     "sense",
     "step",
