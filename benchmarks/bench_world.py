@@ -13,7 +13,8 @@ control steps in ``lax.scan``, compile excluded (one warm-up call), best of
   once from ``k`` threads, ``k`` up to ``--pieces``, default the usable CPUs:
   what a user of the batched world calls), and beside it the same rollout
   called whole ("one program"); each table has its own keys, so both give
-  the same bits;
+  the same values (to float32 rounding: the contact work's compaction
+  depends on the batch, ``formation.world.pieces``);
 * kernel **a**: RK4 of the same equations on six separate ``(n,)`` arrays
   (structure of arrays, inertial velocities), a constant body wrench, cos/sin
   of the heading at every RK4 stage;
@@ -104,7 +105,8 @@ def world_rate(n_envs, n_agents, n_steps, repeats, *, size_m=4.0, touching=False
     ``formation.world.in_pieces`` (``pieces`` from as many threads, default
     the usable CPUs; what a user of the batched world calls), and the same
     rollout called whole (one program). Each table's keys are its own (split
-    per control step inside the rollout), so the two give the same bits."""
+    per control step inside the rollout), so the two give the same values
+    (to float32 rounding, ``formation.world.pieces``)."""
     params = default_world_params(n_agents, size_m=(size_m, size_m))
     rng = np.random.default_rng(0)
     states = jnp.asarray(table_states(n_envs, n_agents, rng, size_m, touching), jnp.float32)

@@ -15,12 +15,18 @@ Promises:
   :func:`default_pieces`: the usable CPUs, at most :data:`MAX_PIECES`); a
   batch that does not split (``k`` = 1) is one plain call ``fn(*args)``.
 * Bit for bit ``fn(*args)`` wherever each batch element's result does not
-  depend on the batch's size. For ``formation.world.step`` under ``vmap``
-  it does not, except across ``formation.buffered.BUFFER_MIN_SLIDERS``: a
-  program of at least that many sliders computes its stages into buffers,
-  one below it does not (the same values to float32 rounding). So pieces
-  of at least that many sliders, or a whole batch below it, keep the bits
-  (``tests/world/test_world_pieces.py``).
+  depend on the batch's size or on the other elements. For
+  ``formation.world.step`` under ``vmap`` it can, in the last bits only (the
+  same values to float32 rounding: XLA:CPU's fused multiply-adds fall
+  differently in two programs): the substep's contact work runs on the
+  gathered environments that need it, or on the whole batch when more than
+  ``formation.world.broadphase.compact_capacity`` of the batch's do
+  (measured: 4,096 x 4, 14 steps, in 2 pieces: 2 values of one table
+  differed by 1.5e-8; with every batch gathered, none), and across
+  ``formation.buffered.BUFFER_MIN_SLIDERS`` a program's stages are computed
+  into buffers or not. Batches below ``formation.world.broadphase.COMPACT_MIN_BATCH``
+  tables, cut into pieces on the same side of the buffered threshold, keep
+  the bits (``tests/world/test_world_pieces.py``).
 * Random keys must come in per batch element (an argument with axis 0):
   a key passed whole and split inside ``fn`` by the batch's size would give
   each piece the first elements' keys.

@@ -1,6 +1,7 @@
-"""The batched world flown in pieces (formation.world.in_pieces): the same
-bits as the whole batch's program, on both sides of the buffered stages'
-threshold; how a batch is cut; arguments it refuses. The flights are slow
+"""The batched world flown in pieces (formation.world.in_pieces): the whole
+batch's results, bit for bit for a small batch, to float32 rounding for one
+on the buffered stages' threshold and compacting its contact work; how a
+batch is cut; arguments it refuses. The flights are slow
 tier (each compiles batched world rollouts at two sizes); the rest compiles
 nothing."""
 
@@ -10,12 +11,17 @@ import numpy as np
 import pytest
 
 from formation import buffered
-from formation.world import default_world_params, in_pieces, initial_world_state, step
+from formation.world import broadphase, default_world_params, in_pieces, initial_world_state, step
 from formation.world.pieces import MAX_PIECES, default_pieces, split_count
 
 F32 = jnp.float32
 N_AGENTS = 4
 N_STEPS = 2
+# float32 rounding (as tests/world/test_world_buffered.py): a few ulps of a
+# coordinate of a few metres or a velocity of order 1 m/s, where a piece
+# runs its contact work on gathered tables and the whole batch on all.
+ROUNDING_RTOL = 1e-5
+ROUNDING_ATOL = 1e-6
 
 
 def test_split_count_is_the_largest_divisor_up_to_the_pieces():
@@ -66,20 +72,27 @@ def _flight(n_envs):
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "n_envs",
+    "n_envs, exact",
     [
-        8,  # 32 sliders, pieces of 16: below the buffered stages' threshold
-        2 * buffered.BUFFER_MIN_SLIDERS // N_AGENTS,  # pieces on the threshold: buffered, as the whole
+        # 32 sliders, pieces of 16: below the buffered stages' threshold and
+        # the contact work's compaction: every path the whole batch's.
+        (8, True),
+        # Pieces on the buffered threshold, as the whole; both compact.
+        (2 * buffered.BUFFER_MIN_SLIDERS // N_AGENTS, False),
     ],
 )
-def test_pieces_fly_the_whole_batch_bit_for_bit(n_envs):
+def test_pieces_fly_the_whole_batch(n_envs, exact):
+    assert n_envs < broadphase.COMPACT_MIN_BATCH or not exact
     rollout, args = _flight(n_envs)
     whole = jax.device_get(rollout(*args))
     halves = jax.device_get(in_pieces(rollout, 2)(*args))
     assert jax.tree.structure(whole) == jax.tree.structure(halves)
     for a, b in zip(jax.tree.leaves(whole), jax.tree.leaves(halves)):
         assert a.shape == b.shape and a.dtype == b.dtype
-        np.testing.assert_array_equal(a, b)  # NaN-aware, bit for bit in value
+        if exact or a.dtype.kind != "f":
+            np.testing.assert_array_equal(a, b)  # NaN-aware
+        else:
+            np.testing.assert_allclose(a, b, rtol=ROUNDING_RTOL, atol=ROUNDING_ATOL)
 
 
 @pytest.mark.slow
