@@ -84,6 +84,24 @@ class EnvState:
     next_start: Any = None
 
 
+def _computed_once(raw, ws):
+    """``raw`` (the world's :class:`~formation.world.sensing.Observation`)
+    with every float reading divided by a 1 that XLA cannot fold
+    (``ws.step >= 0``): the same values bit for bit (``x / 1 == x`` in IEEE
+    arithmetic), computed once.
+
+    Each reading ends in a cheap elementwise chain (the noise of
+    ``jax.random.normal``: an inverse-error-function polynomial, about 77
+    operations), and XLA:CPU copies such chains into every fusion that reads
+    them: ``rendezvous_v1``'s own-pose noise was computed in 21 fusions of the
+    observation's columns. XLA does not copy a divide (an expensive op), so
+    each chain now ends in one fusion that writes the reading's buffer: the
+    step's optimized program 17,537 -> 15,297 instructions
+    (``docs/performance.md``, "A cold compile")."""
+    one = (ws.step >= 0).astype(raw.pose.dtype)
+    return jax.tree.map(lambda x: x / one if jnp.issubdtype(x.dtype, jnp.floating) else x, raw)
+
+
 def load_scenario(scenario):
     """A :class:`~formation.scenario.Scenario` from itself, a bundled name or a path."""
     if isinstance(scenario, Scenario):
@@ -190,8 +208,10 @@ class FormationEnv:
             return wp, ws
         return sample_run(self.scenario, key, params, dtype=self.dtype)
 
-    def _observe(self, wp, ws, tl, done, *, key, groups: int = 1):
+    def _observe(self, wp, ws, tl, done, *, key, groups: int = 1, once: bool = False):
         raw, ctx = pipeline.perceive(self.scenario, wp, ws, tl, key=key)
+        if once:
+            raw = _computed_once(raw, ws)
         if groups == 1:
             obs = observe.flatten(raw, ctx, wp.table.size_m, self.duration_s, done)
             return bounds.clip_observation(obs, self.scenario, self.n_slots), ctx
@@ -271,7 +291,14 @@ class FormationEnv:
         return act_mod.magnitudes(self.config.action_mode, state.world_params, actions, state.done)
 
     def step_command(
-        self, key: Key, state: EnvState, magnitude_n: Magnitudes, saturated: AgentFlags, params: EnvParams | None = None, obs_groups: int = 1
+        self,
+        key: Key,
+        state: EnvState,
+        magnitude_n: Magnitudes,
+        saturated: AgentFlags,
+        params: EnvParams | None = None,
+        obs_groups: int = 1,
+        readings_once: bool = False,
     ) -> tuple[Observations, EnvState, PerAgent, AgentFlags, AgentFlags, dict]:
         """The second half of :meth:`step`: the world, the timeline, rewards and
         observations from thruster magnitudes. Independent of the action mode
@@ -283,7 +310,10 @@ class FormationEnv:
         ``formation.env.kernels.obs_groups``): the observations come as a
         tuple of that many ``(rows, D)`` blocks of agents, in order, each
         flattened and clipped apart (the same values bit for bit; no ``(A, D)``
-        buffer, so XLA:CPU can run the adapter's step on one thread)."""
+        buffer, so XLA:CPU can run the adapter's step on one thread).
+        ``readings_once`` (the adapter): the noisy readings are computed once
+        and read by every observation element (:func:`_computed_once`: the
+        same values, a smaller program)."""
         w = self._params(params).reward
         wp, ws0 = state.world_params, state.world
         k_world, k_obs = jax.random.split(key)
@@ -298,7 +328,7 @@ class FormationEnv:
         terminated = state.terminated | failed_agent | (verdict.finished & ~time_limit)
         truncated = out_of_time & ~terminated
         done = terminated | truncated | state.done
-        obs, ctx = self._observe(wp, ws, tl, state.done, key=k_obs, groups=obs_groups)
+        obs, ctx = self._observe(wp, ws, tl, state.done, key=k_obs, groups=obs_groups, once=readings_once)
 
         dtype = self.dtype
         reward, cost = reward_mod.step_reward(w, state, ws, verdict, events, len(self.scenario.phases), dtype)

@@ -128,7 +128,7 @@ def kernels(core: FormationEnv):
         ``(reset(key, params) -> (key, buffers, obs), step(key, buffers, command,
         params_buffers) -> (key, buffers, flat), unpack(buffers) -> EnvState)``.
     """
-    layout: list[Packer] = []
+    layout = _layout(core)
     command = Command(core.n_agents, core.n_thrusters)
     groups = obs_groups(core)
     params_layout = params_packer(core)
@@ -156,7 +156,7 @@ def kernels(core: FormationEnv):
         params = params_layout.unpack(params_buffers)
         wrench, duty, use_wrench = command.split(cmd)
         mag, sat = act_mod.thrust_command(state.world_params, wrench, duty, use_wrench, state.done)
-        obs, state, rew, term, trunc, info = core.step_command(use, state, mag, sat, params, obs_groups=groups)
+        obs, state, rew, term, trunc, info = core.step_command(use, state, mag, sat, params, obs_groups=groups, readings_once=True)
         f32 = lambda x: jnp.ravel(jnp.asarray(x, jnp.float32))
         parts = [rew, term, trunc] + [info[k] for k in AGENT_INFO] + [info[k] for k in COMMON_INFO]
         if groups == 1:
@@ -229,12 +229,26 @@ def pack_params(core: FormationEnv, params) -> tuple:
 
 
 @functools.lru_cache(maxsize=32)
+def _layout(core: FormationEnv) -> list[Packer]:
+    """The packed layout of ``core``'s state, shared by :func:`kernels` and
+    :func:`state_kernel`: empty until the first trace that needs it fills it
+    (``reset``'s own, normally)."""
+    return []
+
+
+@functools.lru_cache(maxsize=32)
 def state_kernel(core: FormationEnv):
     """Jitted ``buffers -> state vector`` of :func:`kernels`' packed state
-    (compiled on the first ``state()`` call only)."""
-    _, example = jax.eval_shape(core.reset, jax.random.PRNGKey(0))
-    packer = Packer(example, SEQUENTIAL_BUFFER_BYTES)
-    return jax.jit(lambda buffers: core.state_vector(packer.unpack(buffers)), compiler_options=compiler_options())
+    (compiled on the first ``state()`` call only). The layout is the one
+    ``reset``'s trace made, so ``reset`` is not traced again for its shapes."""
+    layout = _layout(core)
+
+    def vector(buffers):
+        if not layout:  # state() before any reset of this config: trace reset for the shapes
+            layout.append(Packer(jax.eval_shape(core.reset, jax.random.PRNGKey(0))[1], SEQUENTIAL_BUFFER_BYTES))
+        return core.state_vector(layout[0].unpack(buffers))
+
+    return jax.jit(vector, compiler_options=compiler_options())
 
 
 #: Seeds below this are made on the host by :func:`host_key` (any other goes to JAX).
