@@ -22,8 +22,9 @@ control steps in ``lax.scan``, compile excluded (one warm-up call), best of
   rotated by each stage's small angle (5th-order series, exact to float32),
   recomputed from the heading once per control step;
 * VMAS ``navigation`` (agent-steps/s, one physics step each) if ``vmas`` is
-  importable: the faster of one environment of all the envs and ``k`` of
-  ``envs / k`` stepped at once from ``k`` threads (torch's default threads).
+  importable: the fastest of one environment of all the envs and ``k`` of
+  ``envs / k`` stepped at once from ``k`` threads, each with torch's default
+  intra-op threads and with one.
 
 The kernels are timed whole and in pieces, the faster counting; every
 variant of a row is timed alternately.
@@ -228,12 +229,14 @@ def kernel_rate(kernel, n, n_steps, repeats, shape: tuple[int, ...] | None = Non
     return n * n_steps * SUBSTEPS / min(best_times([fn, in_pieces(fn, pieces)], z, w, repeats=repeats))
 
 
-def vmas_rate(n_envs: int, n_agents: int, n_steps: int, repeats: int = 1, pieces: int | None = None) -> tuple[float, int]:
-    """Agent-steps per second of VMAS navigation (torch, CPU, its default
-    threads) and how it ran: the faster of one environment of ``n_envs`` and
-    ``k`` environments of ``n_envs / k`` stepped at once from ``k`` threads
-    (``k`` as the world's pieces; 1 when the batch does not split); best of
-    ``repeats`` runs of ``n_steps`` after three warm-up steps, alternated."""
+def vmas_rate(n_envs: int, n_agents: int, n_steps: int, repeats: int = 1, pieces: int | None = None) -> tuple[float, str]:
+    """Agent-steps per second of VMAS navigation (torch, CPU) and how it ran
+    (``"k/tT"``): the fastest of one environment of ``n_envs`` and ``k``
+    environments of ``n_envs / k`` stepped at once from ``k`` threads (``k``
+    as the world's pieces; 1 when the batch does not split), each with
+    torch's default intra-op threads and with one (on 2 cores torch's own
+    threads were 1.15-1.2x slower under load); best of ``repeats`` runs of
+    ``n_steps`` after three warm-up steps, alternated."""
     from concurrent.futures import ThreadPoolExecutor
 
     import torch
@@ -258,14 +261,20 @@ def vmas_rate(n_envs: int, n_agents: int, n_steps: int, repeats: int = 1, pieces
         parts = [make(n_envs // k) for _ in range(k)]
         pool = ThreadPoolExecutor(k)
         ways[k] = lambda: [f.result() for f in [pool.submit(run, *p) for p in parts]]
-    best = dict.fromkeys(ways, float("inf"))
-    for _ in range(repeats):
-        for way, fn in ways.items():
-            t0 = time.perf_counter()
-            fn()
-            best[way] = min(best[way], time.perf_counter() - t0)
-    way = min(best, key=best.get)
-    return n_envs * n_agents * n_steps / best[way], way
+    default_threads = torch.get_num_threads()
+    torch_threads = sorted({default_threads, 1}, reverse=True)
+    best = {(way, t): float("inf") for way in ways for t in torch_threads}
+    try:
+        for _ in range(repeats):
+            for (way, t) in best:
+                torch.set_num_threads(t)
+                t0 = time.perf_counter()
+                ways[way]()
+                best[way, t] = min(best[way, t], time.perf_counter() - t0)
+    finally:
+        torch.set_num_threads(default_threads)
+    way, t = min(best, key=best.get)
+    return n_envs * n_agents * n_steps / best[way, t], f"{way}/t{t}"
 
 
 # ----------------------------------------------------------- scaling table
@@ -408,27 +417,28 @@ def main() -> None:
     print(f"# {machine()}; float32; best of {args.repeats}, alternated")
     print("# as/s = agent-substeps per second (10 ms each); a = RK4 with cos/sin per stage; b = carried rotation (ceiling),")
     print("# flat (n,) arrays (the headline) and shaped as the world's (envs, agents) arrays (b EA)")
-    print(f"# world: the jitted rollout flown by formation.world.in_pieces, the batch in k equal pieces at once from k threads")
-    print(f"# (k = the largest divisor of envs up to {pieces}: what a user of the batched world calls); 'one program': the same")
-    print("# rollout called whole. Kernels a, b: the faster of whole and in pieces.")
+    print(f"# world: the faster of the jitted rollout flown by formation.world.in_pieces, the batch in k equal pieces at once from")
+    print(f"# k threads (k = the largest divisor of envs up to {pieces}), and the same rollout called whole ('one program'; k = 1")
+    print("# when it ran faster), as for the kernels a, b: both are what a user of the batched world can call.")
     head = "| envs x agents | k | world as/s | one program as/s | kernel a as/s | ceiling b as/s | b EA as/s | world / a | world / b EA | **world / ceiling** |"
     sep = "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     if have_vmas:
         import torch
 
-        print(f"# VMAS: torch {torch.__version__}, {torch.get_num_threads()} intra-op threads; the faster of one env and k envs of envs/k")
-        print("# stepped at once from k threads (its 'k' column says which ran faster)")
-        head += " VMAS agent-steps/s | VMAS k | world / VMAS |"
+        print(f"# VMAS: torch {torch.__version__}, {torch.get_num_threads()} intra-op threads by default; the fastest of one env and k envs")
+        print("# of envs/k stepped at once from k threads, each with torch's default threads and with 1 ('k/tT' says which ran)")
+        head += " VMAS agent-steps/s | VMAS k/threads | world / VMAS |"
         sep += "---:|---:|---:|"
     print(head)
     print(sep, flush=True)
     for e, a in grid:
         steps = _steps(e * a, args.steps)
-        w, w_one = world_rate(e, a, steps, args.repeats, pieces=pieces)
+        w_pieces, w_one = world_rate(e, a, steps, args.repeats, pieces=pieces)
+        w, k = (w_pieces, split_count(e, pieces)) if w_pieces > w_one else (w_one, 1)
         ka = kernel_rate(kernel_a, e * a, steps, args.repeats, pieces=pieces)
         kb = kernel_rate(kernel_b, e * a, steps, args.repeats, pieces=pieces)
         kb_ea = kernel_rate(kernel_b, e * a, steps, args.repeats, shape=(e, a), pieces=pieces)
-        row = (f"| {e} x {a} | {split_count(e, pieces)} | {w:.3g} | {w_one:.3g} | {ka:.3g} | {kb:.3g} | {kb_ea:.3g} "
+        row = (f"| {e} x {a} | {k} | {w:.3g} | {w_one:.3g} | {ka:.3g} | {kb:.3g} | {kb_ea:.3g} "
                f"| {w / ka:.2f} | {w / kb_ea:.3f} | **{w / kb:.3f}** |")
         if have_vmas:
             v, v_way = vmas_rate(e, a, 20, args.repeats, pieces=pieces)
