@@ -4,6 +4,7 @@ fresh Python process (issue 15: <= 3 s with a warm cache, <= 10 s cold).
     python benchmarks/bench_start.py                    # 1 cold + 3 warm starts
     python benchmarks/bench_start.py --warm 5 --cold 0  # reuse the cache dir
     python benchmarks/bench_start.py --scenario docking_v1 --mode duty
+    python benchmarks/bench_start.py --cold 0 --warm 4 --against /tmp/old  # A, B, A, B, ...
 
 Each child process runs::
 
@@ -16,7 +17,10 @@ and reports wall clock (``time.perf_counter`` from the interpreter's start,
 so Python's own start-up is counted) and this process's CPU time (user +
 system, ``os.times``, children excluded) at each stage. "cold" runs get an
 empty cache directory (``FORMATION_CACHE_DIR``); "warm" runs reuse the one the
-first run filled. The load average is printed beside each line: wall clock
+first run filled (the executable store, ``formation.executables``, is in that
+directory too; ``FORMATION_EXECUTABLE_STORE=off`` in the environment turns it
+off in the children). ``--against REPO`` alternates each warm start with one
+of another checkout (sharing the warm directory), in fresh processes. The load average is printed beside each line: wall clock
 on a shared machine is inflated by the other jobs, CPU time much less.
 Timings are printed, never asserted.
 """
@@ -93,7 +97,9 @@ def main() -> None:
     p.add_argument("--warm", type=int, default=3, help="warm starts (after one filling run if --cold 0 and the directory is new)")
     p.add_argument("--cache", default=None, help="cache directory for the warm runs (default: a new temporary one)")
     p.add_argument("--repo", type=Path, default=ROOT, help="checkout whose formation the children import (default: this one)")
+    p.add_argument("--against", type=Path, default=None, help="another checkout: each warm start alternates with one of it")
     args = p.parse_args()
+    repos = [args.repo] + ([args.against] if args.against else [])
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="formation-start-") as tmp:
@@ -105,13 +111,19 @@ def main() -> None:
             first = i == 0 and args.cache is None
             cold_dir = warm_dir if first else os.path.join(tmp, f"cold{i}")
             rows.append(row("cold", run_child(args.scenario, args.mode, cold_dir, args.repo)))
+        # Both checkouts share the warm directory: the same programs have the
+        # same persistent-cache keys (a checkout without the executable store
+        # does not read its index).
         if not Path(warm_dir).exists():
             run_child(args.scenario, args.mode, warm_dir, args.repo)
         for _ in range(args.warm):
-            rows.append(row("warm", run_child(args.scenario, args.mode, warm_dir, args.repo)))
+            for repo in repos:
+                rows.append([str(repo)] * (len(repos) > 1) + row("warm", run_child(args.scenario, args.mode, warm_dir, repo)))
+        if len(repos) > 1:
+            rows = [r if len(r) == 6 else ["", *r] for r in rows]
 
-    print(f"{args.repo}: {args.scenario}, action_mode={args.mode}; {os.cpu_count()} cores; python {sys.version.split()[0]}")
-    headers = ["cache", "wall s", "CPU s", "CPU s: import / constructor / reset / step", "load"]
+    print(f"{', '.join(map(str, repos))}: {args.scenario}, action_mode={args.mode}; {os.cpu_count()} cores; python {sys.version.split()[0]}")
+    headers = ["checkout"] * (len(repos) > 1) + ["cache", "wall s", "CPU s", "CPU s: import / constructor / reset / step", "load"]
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
     print("| " + " | ".join(h.ljust(w) for h, w in zip(headers, widths)) + " |")
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")

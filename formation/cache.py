@@ -26,9 +26,12 @@ Promises:
   locally, a pytest child) inherit them, and with them the same cache.
 * A minimum compile time the user set (``JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS``)
   is kept; otherwise it is :data:`MIN_COMPILE_TIME_S`.
-* Only XLA's compiled code is kept, not JAX's traced programs: a warm start
-  still traces and lowers (``docs/performance.md``, "Compile time", says what
-  that costs and why the stored ``jax.export`` programs were removed).
+* JAX's cache keeps only XLA's compiled code, keyed by the lowered program,
+  so a warm start would still trace and lower; :mod:`formation.executables`
+  keeps, inside the same directory, an index keyed without tracing that lets
+  the env adapter's ``reset`` and ``step`` load their entries directly
+  (``FORMATION_EXECUTABLE_STORE=off`` turns that index off alone;
+  ``docs/performance.md``, "Compile time").
 * :func:`collector_paused` keeps Python's cyclic collector off for a trace and
   lowering (the env's first step, a sweep's chunk program), then restores it
   as it was.

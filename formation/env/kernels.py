@@ -44,6 +44,7 @@ from formation.env import actions as act_mod
 from formation.env.functional import FormationEnv
 from formation.env.packing import Packer
 from formation.env.params import host_params
+from formation.executables import Program
 
 #: Scalar entries of ``info`` the adapter passes on to every agent's info dict.
 COMMON_INFO = ("phase", "phase_succeeded", "phase_failed", "success", "failure")
@@ -163,9 +164,12 @@ def kernels(core: FormationEnv):
             return key, packer().pack(state), jnp.concatenate([f32(p) for p in [obs] + parts])
         return key, packer().pack(state), tuple(f32(o) for o in obs) + (jnp.concatenate([f32(p) for p in parts]),)
 
-    jit = functools.partial(jax.jit, compiler_options=compiler_options())
-    reset_fn = jit(reset)
-    step_fn = jit(step, donate_argnums=(1,))
+    # reset and step may come whole from the executable store (formation.executables:
+    # keyed by everything they close over, core, without tracing them).
+    options = compiler_options()
+    jit = functools.partial(jax.jit, compiler_options=options)
+    reset_fn = Program("env-reset", jit(reset), core, compiler_options=options)
+    step_fn = Program("env-step", jit(step, donate_argnums=(1,)), core, compiler_options=options, donate_argnums=(1,))
     unpack = jit(lambda buffers: packer().unpack(buffers))
     return reset_fn, step_fn, unpack
 
@@ -290,13 +294,17 @@ def prepare_first_step(reset_fn, step_fn, key, params, command, params_buffers) 
     worker thread while ``reset``'s program is lowered and loaded here (XLA
     releases the GIL while it loads and compiles). jit's own caches keep the
     results, so the calls that follow neither trace nor lower again
-    (``tests/env/test_params.py`` counts the traces).
+    (``tests/env/test_params.py`` counts the traces). Where the executable
+    store (:mod:`formation.executables`) has both programs for these
+    arguments, nothing is traced: the step loads on the worker while
+    ``reset`` loads here, and the calls go to the loaded executables; a
+    start that compiles stores both for the next one.
 
     Returns the step's future for :func:`wait_step`, or ``None`` when the step
     was readied or called before in this process. Nothing raised here
     propagates: a failing program fails again, with its own error, when it
     is called."""
-    if getattr(step_fn, "_cache_size", lambda: 0)() or _pending(step_fn) is not None:
+    if getattr(step_fn, "loaded", None) is not None or getattr(step_fn, "_cache_size", lambda: 0)() or _pending(step_fn) is not None:
         return _pending(step_fn)
     # Python's cyclic collector would run ~240 times while the two programs
     # are traced and lowered (docs/performance.md).
@@ -305,20 +313,58 @@ def prepare_first_step(reset_fn, step_fn, key, params, command, params_buffers) 
 
 
 def _prepare(reset_fn, step_fn, key, params, command, params_buffers) -> Future | None:
+    # The store's keys (formation.executables; None where it is off). The
+    # step's packed buffers are reset's outputs: their layout is keyed by the
+    # env itself, not by an aval read off a trace.
+    reset_key = _store_key(reset_fn, (key, params))
+    step_key = _store_key(step_fn, (key, command, params_buffers))
+    if reset_key is not None and step_key is not None and reset_fn.stored(reset_key) and step_fn.stored(step_key):
+        future = _worker().submit(_load_step, reset_fn, step_fn, step_key, key, params, command, params_buffers)
+        _READYING[step_fn] = (os.getpid(), future)
+        if not reset_fn.load(reset_key):
+            try:
+                reset_fn.compile(reset_fn.trace(key, params).lower(), reset_key)
+            except Exception:  # noqa: BLE001 - as below
+                pass
+        return future
     try:
         traced = reset_fn.trace(key, params)
-        plain = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype)
-        key_s, buffers_s, _ = traced.out_info
-        lowered = step_fn.trace(plain(key_s), jax.tree.map(plain, buffers_s), plain(command), jax.tree.map(plain, params_buffers)).lower()
+        lowered = _lower_step(step_fn, traced.out_info, command, params_buffers)
     except Exception:  # noqa: BLE001 - the real call raises it with its own traceback
         return None
-    future = _worker().submit(lowered.compile)
+    future = _worker().submit(_compile, step_fn, lowered, step_key)
     _READYING[step_fn] = (os.getpid(), future)
     try:
-        traced.lower().compile()
+        _compile(reset_fn, traced.lower(), reset_key)
     except Exception:  # noqa: BLE001 - as above
         pass
     return future
+
+
+def _store_key(fn, args) -> str | None:
+    try:
+        return fn.key(args) if isinstance(fn, Program) else None
+    except Exception:  # noqa: BLE001 - no key: the program compiles as without the store
+        return None
+
+
+def _compile(fn, lowered, key):
+    return fn.compile(lowered, key) if isinstance(fn, Program) else lowered.compile()
+
+
+def _lower_step(step_fn, reset_out_info, command, params_buffers):
+    plain = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype)
+    key_s, buffers_s, _ = reset_out_info
+    return step_fn.trace(plain(key_s), jax.tree.map(plain, buffers_s), plain(command), jax.tree.map(plain, params_buffers)).lower()
+
+
+def _load_step(reset_fn, step_fn, step_key, key, params, command, params_buffers) -> None:
+    """The worker's part of a stored start: load the step, or (its entry
+    unreadable) trace, lower, compile and store it."""
+    if step_fn.load(step_key):
+        return
+    out_info = jax.eval_shape(reset_fn.jitted, key, params)
+    _compile(step_fn, _lower_step(step_fn, out_info, command, params_buffers), step_key)
 
 
 def _pending(step_fn) -> Future | None:

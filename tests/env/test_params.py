@@ -128,6 +128,9 @@ def test_adapter_params_act_without_a_new_trace(monkeypatch):
     reward (a dearer gram of air) or the start (no dispersion) through the one
     traced kernel: the step's Python body is traced once (counted in it)."""
     traces = count_step_traces(monkeypatch)
+    # The executable store off: a warm store would load the step untraced
+    # (tests/test_executables.py counts that case: no trace, same trajectory).
+    monkeypatch.setenv("FORMATION_EXECUTABLE_STORE", "off")
     # Fresh kernels for this test (the session's cached ones were traced before the patch).
     monkeypatch.setattr(parallel, "kernels", functools.lru_cache()(parallel.kernels.__wrapped__))
     env = fresh(SMALL)

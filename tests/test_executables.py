@@ -1,0 +1,160 @@
+"""The executable store (:mod:`formation.executables`): what its key holds, that
+a damaged entry is ignored, and (slow, fresh processes) that a warm store gives
+the adapter's trajectory bit for bit without tracing its step.
+
+The quick tests compile nothing: keys are computed from host values and the
+entry checks read files only."""
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formation import executables as ex
+from formation.env import FormationEnv, make_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _key(core, args=(np.zeros(2, np.uint32),), name="env-step"):
+    return ex.program_key(name, core, args, compiler_options={"xla_cpu_use_fusion_emitters": False}, donate_argnums=(1,))
+
+
+def test_key_follows_every_static_value():
+    core = FormationEnv("goto_v1", make_config(action_mode="duty"))
+    again = FormationEnv("goto_v1", make_config(action_mode="duty"))
+    assert _key(core) == _key(again)
+    for steps in (200, 201):
+        longer = dataclasses.replace(core, config=dataclasses.replace(core.config, max_steps=steps))
+        assert _key(longer) != _key(core)
+    assert _key(dataclasses.replace(core, config=dataclasses.replace(core.config, max_steps=200))) != _key(longer)
+    assert _key(FormationEnv("docking_v1", make_config(action_mode="duty"))) != _key(core)
+    assert _key(core, name="env-reset") != _key(core)
+    # The arguments' avals, weak types included.
+    assert _key(core, args=(np.zeros(2, np.int32),)) != _key(core)
+    assert _key(core, args=(np.zeros(3, np.uint32),)) != _key(core)
+    assert ex.program_key("p", 1, (np.float32(1.0),)) != ex.program_key("p", 1, (1.0,))
+
+
+def test_static_digest_hashes_values_not_shapes():
+    a = {"w": np.array([1.0, 2.0], np.float32)}
+    b = {"w": np.array([1.0, 2.5], np.float32)}
+    assert ex.static_digest(a) != ex.static_digest(b)
+    assert ex.static_digest(a) == ex.static_digest({"w": np.array([1.0, 2.0], np.float32)})
+    assert ex.static_digest((0.1,)) != ex.static_digest((float(np.nextafter(0.1, 1.0)),))  # one ulp
+    assert ex.static_digest((1,)) != ex.static_digest((1.0,))  # the type is part of the value
+    with pytest.raises(ex.Unkeyable):
+        ex.static_digest(object())
+    ex._warned.discard("unkeyable")
+    with pytest.warns(UserWarning, match="cannot key"):
+        assert ex.program_key("p", object(), ()) is None  # an unknown static type: no key, no store
+
+
+def test_key_follows_the_source(monkeypatch, tmp_path):
+    (tmp_path / "m.py").write_text("x = 1\n")
+    before = ex.tree_digest(tmp_path)
+    (tmp_path / "m.py").write_text("x = 2\n")
+    assert ex.tree_digest(tmp_path) != before
+    core = FormationEnv("goto_v1", make_config(action_mode="duty"))
+    key = _key(core)
+    monkeypatch.setattr(ex, "source_digest", lambda: "another source")
+    ex._process_digest.cache_clear()
+    try:
+        assert _key(core) != key
+    finally:
+        ex._process_digest.cache_clear()
+
+
+def test_store_follows_the_switches(monkeypatch, tmp_path):
+    monkeypatch.setenv(ex.ENV_VAR, "off")
+    assert ex.store_dir() is None
+    monkeypatch.setenv(ex.ENV_VAR, str(tmp_path / "s"))
+    assert ex.store_dir() == tmp_path / "s"
+    monkeypatch.setenv("FORMATION_CACHE_DIR", "off")
+    assert ex.store_dir() is None
+
+
+def test_damaged_entry_is_ignored(tmp_path):
+    ex._warned.discard("corrupt")
+    path = ex._entry_path(tmp_path, "p", "k")
+    ex._write(path, b"payload")
+    assert ex._read(path) == b"payload"
+    path.write_bytes(path.read_bytes()[:-2])  # truncated
+    with pytest.warns(UserWarning, match="damaged"):
+        assert ex._read(path) is None
+    assert ex.load(tmp_path, "p", "k") is None  # warned once per process: no second warning
+    path.write_bytes(b"not an entry")
+    assert ex.load(tmp_path, "p", "k") is None
+    assert ex.load(tmp_path, "p", "missing") is None
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+#: A child: the adapter over two scenarios, episodes with resets, 40+ steps,
+#: every output and ``state()`` hashed; traces of the step's body counted.
+CHILD = r"""
+import hashlib, json, sys
+import numpy as np
+import formation
+from formation.env import FormationEnv
+traces = []
+real = FormationEnv.step_command
+def counted(self, *a, **k):
+    traces.append(1)
+    return real(self, *a, **k)
+FormationEnv.step_command = counted
+out = {}
+for name, mode in (("goto_v1", "wrench"), ("rendezvous_v1", "motion")):
+    env = formation.parallel_env(scenario=name, action_mode=mode)
+    rng = np.random.default_rng(0)
+    h = hashlib.sha256()
+    for ep in range(3):
+        obs, _ = env.reset(seed=ep)
+        h.update(np.asarray([obs[a] for a in env.possible_agents]).tobytes())
+        for _ in range(15):
+            acts = {a: rng.uniform(-1, 1, 3).astype(np.float32) if mode == "wrench" else int(rng.integers(0, env.action_space(a).n)) for a in env.agents}
+            o, r, te, tr, info = env.step(acts)
+            for a in o:
+                h.update(o[a].tobytes()); h.update(np.float64(r[a]).tobytes()); h.update(repr((te[a], tr[a], sorted(info[a].items()))).encode())
+            h.update(env.state().tobytes())
+            if not env.agents:
+                break
+    out[name] = [h.hexdigest(), env._step_fn.loaded is not None and env._reset_fn.loaded is not None]
+out["step_traces"] = len(traces)
+print(json.dumps(out))
+"""
+
+
+def _child(store: str) -> dict:
+    env = dict(os.environ, FORMATION_EXECUTABLE_STORE=store)
+    done = subprocess.run([sys.executable, "-c", CHILD], env=env, cwd=ROOT, capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1]), done.stderr
+
+
+@pytest.mark.slow
+def test_warm_store_gives_the_same_trajectory_without_tracing(tmp_path):
+    """Store cold, warm, damaged and off: the same trajectories bit for bit;
+    a warm store traces no step (the suite's persistent cache is shared)."""
+    store = tmp_path / "store"
+    cold, _ = _child(str(store))
+    assert not cold["goto_v1"][1] and cold["step_traces"] == 2
+    entries = list(store.glob("env-*.bin"))
+    assert len(entries) == 4  # reset and step of each scenario
+    # No executable inside (those are megabytes): each names JAX's own entry.
+    assert all(e.stat().st_size < 64_000 for e in entries)
+    warm, _ = _child(str(store))
+    assert warm["goto_v1"][1] and warm["rendezvous_v1"][1] and warm["step_traces"] == 0
+    for entry in store.glob("env-step-*.bin"):
+        entry.write_bytes(entry.read_bytes()[:100])  # truncated
+    damaged, err = _child(str(store))
+    assert "damaged" in err and damaged["step_traces"] == 2
+    rewritten, _ = _child(str(store))
+    assert rewritten["step_traces"] == 0
+    off, _ = _child("off")
+    assert off["step_traces"] == 2 and not off["goto_v1"][1]
+    for run in (warm, damaged, rewritten, off):
+        assert run["goto_v1"][0] == cold["goto_v1"][0] and run["rendezvous_v1"][0] == cold["rendezvous_v1"][0]
