@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 
 from formation import executables as ex
+from formation.executables import key as ex_key
+from formation.executables import store as ex_store
 from formation.env import FormationEnv, make_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,7 +52,7 @@ def test_static_digest_hashes_values_not_shapes():
     assert ex.static_digest((1,)) != ex.static_digest((1.0,))  # the type is part of the value
     with pytest.raises(ex.Unkeyable):
         ex.static_digest(object())
-    ex._warned.discard("unkeyable")
+    ex_key._warned.discard("unkeyable")
     with pytest.warns(UserWarning, match="cannot key"):
         assert ex.program_key("p", object(), ()) is None  # an unknown static type: no key, no store
 
@@ -62,12 +64,12 @@ def test_key_follows_the_source(monkeypatch, tmp_path):
     assert ex.tree_digest(tmp_path) != before
     core = FormationEnv("goto_v1", make_config(action_mode="duty"))
     key = _key(core)
-    monkeypatch.setattr(ex, "source_digest", lambda: "another source")
-    ex._process_digest.cache_clear()
+    monkeypatch.setattr(ex_key, "source_digest", lambda: "another source")
+    ex_key._process_digest.cache_clear()
     try:
         assert _key(core) != key
     finally:
-        ex._process_digest.cache_clear()
+        ex_key._process_digest.cache_clear()
 
 
 def test_store_follows_the_switches(monkeypatch, tmp_path):
@@ -80,13 +82,13 @@ def test_store_follows_the_switches(monkeypatch, tmp_path):
 
 
 def test_damaged_entry_is_ignored(tmp_path):
-    ex._warned.discard("corrupt")
-    path = ex._entry_path(tmp_path, "p", "k")
-    ex._write(path, b"payload")
-    assert ex._read(path) == b"payload"
+    ex_key._warned.discard("corrupt")
+    path = ex_store._entry_path(tmp_path, "p", "k")
+    ex_store._write(path, b"payload")
+    assert ex_store._read(path) == b"payload"
     path.write_bytes(path.read_bytes()[:-2])  # truncated
     with pytest.warns(UserWarning, match="damaged"):
-        assert ex._read(path) is None
+        assert ex_store._read(path) is None
     assert ex.load(tmp_path, "p", "k") is None  # warned once per process: no second warning
     path.write_bytes(b"not an entry")
     assert ex.load(tmp_path, "p", "k") is None
