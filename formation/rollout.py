@@ -78,6 +78,7 @@ import numpy as np
 from formation import air as air_model
 from formation import pipeline
 from formation.allocation.primitive import batched_trace
+from formation.executables import Program
 from formation.pytree import where_tree
 from formation.scenario import Scenario, sample
 from formation.shapes import Key, RunKeys
@@ -324,13 +325,19 @@ _COMPILED: dict = {}
 def compiled(scenario: Scenario, *, record: bool = False, dtype=jnp.float32):
     """``jit(vmap(rollout))`` for ``scenario`` (:func:`rollout_batch` without
     ``record``), cached (one compile per scenario, record flag and dtype; the
-    batch size is a shape, so a new size retraces)."""
+    batch size is a shape, so a new size retraces). Without ``record`` it is
+    a :class:`formation.executables.Program` keyed by what it closes over
+    (the scenario, every field of it: controllers, varied values, durations;
+    and the dtype): a sweep loads its executable from the store
+    (:meth:`formation.sweep.runner.ChunkRunner.compile`); other callers get
+    the jitted function as before."""
     k = (scenario, record, jnp.dtype(dtype).name)
     if k not in _COMPILED:
         if record:
             _COMPILED[k] = jax.jit(jax.vmap(lambda key: rollout(scenario, key, record=True, dtype=dtype)))
         else:
-            _COMPILED[k] = jax.jit(functools.partial(_traced_batch, scenario, dtype=dtype))
+            jitted = jax.jit(functools.partial(_traced_batch, scenario, dtype=dtype))
+            _COMPILED[k] = Program("rollout-batch", jitted, (scenario, jnp.dtype(dtype).name))
     return _COMPILED[k]
 
 

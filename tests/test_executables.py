@@ -1,6 +1,7 @@
 """The executable store (:mod:`formation.executables`): what its key holds, that
 a damaged entry is ignored, and (slow, fresh processes) that a warm store gives
-the adapter's trajectory bit for bit without tracing its step.
+the adapter's trajectory and the sweep's columns bit for bit without tracing
+the step or the chunk program.
 
 The quick tests compile nothing: keys are computed from host values and the
 entry checks read files only."""
@@ -160,3 +161,79 @@ def test_warm_store_gives_the_same_trajectory_without_tracing(tmp_path):
     assert off["step_traces"] == 2 and not off["goto_v1"][1]
     for run in (warm, damaged, rewritten, off):
         assert run["goto_v1"][0] == cold["goto_v1"][0] and run["rendezvous_v1"][0] == cold["rendezvous_v1"][0]
+
+
+def _chunk_key(spec):
+    """The sweep's chunk program and its store key (no trace, no compile)."""
+    from formation.rollout import compiled
+    from formation.sweep.runner import prepare
+    from formation.sweep.spec import run_keys
+
+    program = compiled(prepare(spec), dtype=np.float32)
+    keys = run_keys(spec.seed, np.zeros(spec.batch_size, np.int64))
+    return program, ex.program_key(program.name, program.static, (keys,))
+
+
+def test_chunk_program_key_follows_the_sweep():
+    """The chunk program is keyed by its scenario (varied fields, policy) and
+    batch shape; the seed and the run count at one batch size are not in it."""
+    from formation.sweep import make_spec
+
+    base = dict(runs=40, seed=1, vary=("agents.s1.mass_kg=normal(4.436,0.05)",), policy="pose_pd", chunk_size=20)
+    program, key = _chunk_key(make_spec("goto_v1", **base))
+    assert isinstance(program, ex.Program) and program.name == "rollout-batch" and key is not None
+    assert _chunk_key(make_spec("goto_v1", **base))[1] == key
+    assert _chunk_key(make_spec("goto_v1", **dict(base, seed=2)))[1] == key  # the keys are arguments
+    assert _chunk_key(make_spec("goto_v1", **dict(base, runs=60)))[1] == key  # same batch of 20
+    others = [
+        dict(base, chunk_size=10),  # the batch's shape
+        dict(base, vary=("agents.s1.mass_kg=normal(4.436,0.06)",)),  # a varied value
+        dict(base, vary=()),
+        dict(base, policy="pose_lqr"),  # the controllers
+    ]
+    keys = {_chunk_key(make_spec("goto_v1", **o))[1] for o in others}
+    keys.add(_chunk_key(make_spec("docking_v1", **dict(base, vary=())))[1])
+    assert key not in keys and len(keys) == len(others) + 1
+
+
+#: A child: the sweep's chunk program compiled or loaded, chunks flown from
+#: two threads on it, every column hashed (numbers by their bytes, so NaN-aware).
+SWEEP_CHILD = r"""
+import hashlib, json
+import numpy as np
+from formation.sweep import make_spec
+from formation.sweep.backends import run_local
+from formation.sweep.runner import get_runner
+spec = make_spec("goto_v1", runs=48, seed=3, vary=("agents.s1.pressure_bar=uniform(5.5,30)",), policy="pose_pd", chunk_size=16)
+runner = get_runner(spec)
+stages = runner.compile()
+h = hashlib.sha256()
+for start, stop, cols in sorted(run_local(spec, [(0, 16), (16, 32), (32, 48)], threads=2), key=lambda c: c[0]):
+    for name in sorted(cols):
+        col = np.asarray(cols[name])
+        h.update(name.encode()); h.update(repr(col.tolist()).encode() if col.dtype == object else np.ascontiguousarray(col).tobytes())
+from formation.rollout import compiled
+print(json.dumps({"hash": h.hexdigest(), "stages": sorted(stages), "loaded": compiled(runner.scenario, dtype=np.float32).loaded is not None}))
+"""
+
+
+@pytest.mark.slow
+def test_warm_store_gives_the_same_sweep_without_tracing(tmp_path):
+    """The chunk program, store cold, warm and off: the same columns bit for
+    bit, chunks flown from two threads; a warm store loads without tracing."""
+    store = tmp_path / "store"
+
+    def child(value):
+        env = dict(os.environ, FORMATION_EXECUTABLE_STORE=value)
+        done = subprocess.run([sys.executable, "-c", SWEEP_CHILD], env=env, cwd=ROOT, capture_output=True, text=True, check=True)
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    cold = child(str(store))
+    assert cold["stages"] == ["compile", "lower", "trace"] and not cold["loaded"]
+    (entry,) = store.glob("rollout-batch-*.bin")
+    assert entry.stat().st_size < 64_000  # an index entry, not an executable
+    warm = child(str(store))
+    assert warm["stages"] == ["load"] and warm["loaded"]
+    off = child("off")
+    assert off["stages"] == ["compile", "lower", "trace"] and not off["loaded"]
+    assert warm["hash"] == cold["hash"] == off["hash"]

@@ -18,6 +18,7 @@ Promises:
 from __future__ import annotations
 
 import re
+import threading
 import time
 
 import jax
@@ -84,25 +85,47 @@ class ChunkRunner:
         self.spec = spec
         self.scenario = prepare(spec)
         self.batch = spec.batch_size
+        self._lock = threading.Lock()
+        self._ready = False  # compile() ran (here, or on a Ray worker's first chunk)
 
     def compile(self) -> dict[str, tuple[float, float]]:
         """Compile the sweep's batched rollout now (ahead of time), so that the
-        wait can be shown apart from the flying; the first chunk then reuses it.
+        wait can be shown apart from the flying; the chunks then reuse it.
 
-        Returns ``{stage: (wall s, CPU s)}`` for ``trace``, ``lower`` and
-        ``compile`` (XLA's compile, or loading the executable from the
-        persistent cache when it is warm)."""
+        The executable store (:mod:`formation.executables`) is asked first:
+        on a hit the chunk program is loaded without tracing or lowering it
+        and every chunk (from every thread) calls that one executable.
+
+        Returns ``{stage: (wall s, CPU s)}``: ``load`` on a store hit, else
+        ``trace``, ``lower`` and ``compile`` (XLA's compile, or loading the
+        executable from the persistent cache when it is warm; the compile
+        is then stored)."""
+        with self._lock:
+            return self._compile()
+
+    def _compile(self) -> dict[str, tuple[float, float]]:
         keys = run_keys(self.spec.seed, np.zeros(self.batch, np.int64))
-        stage = compiled(self.scenario, dtype=jnp.float32)
+        program = compiled(self.scenario, dtype=jnp.float32)
         times = {}
+        w, c = time.perf_counter(), time.process_time()
+        try:
+            store_key = program.key((keys,))
+        except Exception:  # noqa: BLE001 - no key: compile as without the store
+            store_key = None
+        if store_key is not None and program.load(store_key):
+            times["load"] = (time.perf_counter() - w, time.process_time() - c)
+            self._ready = True
+            return times
         # The collector off while the program is traced and lowered, as the
         # env's first step (docs/performance.md, "Monte Carlo").
+        stage = program
         with collector_paused():
             for name, advance in (("trace", lambda f: f.trace(keys)), ("lower", lambda t: t.lower()),
-                                  ("compile", lambda lo: lo.compile())):
+                                  ("compile", lambda lo: program.compile(lo, store_key))):
                 w, c = time.perf_counter(), time.process_time()
                 stage = advance(stage)
                 times[name] = (time.perf_counter() - w, time.process_time() - c)
+        self._ready = True
         return times
 
     def __call__(self, start: int, stop: int, *, record: bool = False) -> dict[str, np.ndarray]:
@@ -114,6 +137,10 @@ class ChunkRunner:
         n = len(ids)
         if not 1 <= n <= self.batch and not record:
             raise ValueError(f"a chunk holds 1..{self.batch} runs, got {n}")
+        if not record and not self._ready:  # a Ray worker's first chunk: load from the store or compile
+            with self._lock:
+                if not self._ready:
+                    self._compile()
         padded = ids if record else np.concatenate([ids, np.full(self.batch - n, ids[-1], ids.dtype)])
         out = run_batch(self.scenario, run_keys(self.spec.seed, padded), record=record, dtype=jnp.float32)
         out = {k: v[:n] for k, v in out.items()}
