@@ -19,8 +19,9 @@ Promises:
   answers at that address within ``connect_timeout_s`` (default
   :data:`CONNECT_TIMEOUT_S`), then gives ``ray.init`` the same time; either
   failing is a ``ValueError`` naming the address, never a hang. Each Ray worker process compiles the
-  batched rollout once per sweep (the runner is cached per process, see
-  :func:`formation.sweep.runner.get_runner`).
+  batched rollout once per sweep, or loads it from the executable store
+  where the cache directory is shared (the runner is cached per process,
+  see :func:`formation.sweep.runner.get_runner`).
 """
 
 from __future__ import annotations

@@ -12,6 +12,11 @@ Promises:
   ``fold_in(PRNGKey(seed), i)``.
 * :func:`get_runner` caches one runner (one compiled function) per sweep per
   process: a Ray worker compiles once however many chunks it runs.
+* :meth:`ChunkRunner.compile` (and a runner's first chunk where it was not
+  called) loads the chunk program from the executable store
+  (:mod:`formation.executables`) without tracing it where the store has it,
+  and stores it after a compile otherwise; the columns are the same bit for
+  bit either way (``tests/test_executables.py``).
 * :func:`to_columns` is the results schema (``docs/sweeps.md``).
 """
 
