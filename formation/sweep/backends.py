@@ -37,6 +37,7 @@ import formation
 from formation.inputs import CONNECT_TIMEOUT_S, NO_CLUSTER, probe
 from formation.sweep.runner import get_runner
 from formation.sweep.spec import SweepSpec
+from formation.world.pieces import usable_cpus
 
 Columns = dict[str, np.ndarray]
 ChunkResult = tuple[int, int, Columns]
@@ -73,14 +74,6 @@ THREADS_ENV = "FORMATION_SWEEP_THREADS"
 #: (docs/performance.md, "Monte Carlo"); kept low so that a many-core
 #: machine does not hold many chunks' buffers at once.
 MAX_LOCAL_THREADS = 4
-
-
-def usable_cpus() -> int:
-    """CPUs this process may run on (its affinity mask where the OS has one)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
 
 
 def local_threads(threads: int | None = None) -> int:

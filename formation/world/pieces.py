@@ -59,14 +59,18 @@ _POOLS: dict[int, ThreadPoolExecutor] = {}
 _POOLS_LOCK = threading.Lock()
 
 
-def default_pieces() -> int:
-    """The CPUs this process may run on (its affinity mask where the OS has
-    one), at most :data:`MAX_PIECES`."""
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the OS has one;
+    the sweep's local backend counts its threads by it too)."""
     try:
-        cpus = len(os.sched_getaffinity(0))
+        return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):
-        cpus = os.cpu_count() or 1
-    return max(1, min(cpus, MAX_PIECES))
+        return max(1, os.cpu_count() or 1)
+
+
+def default_pieces() -> int:
+    """:func:`usable_cpus`, at most :data:`MAX_PIECES`."""
+    return min(usable_cpus(), MAX_PIECES)
 
 
 def split_count(batch: int, pieces: int | None = None) -> int:
