@@ -79,11 +79,18 @@ def _keys_keep_path() -> bool:
     return XLA_CACHES_OPTION.upper() in os.environ or _accelerator_plugin_installed()
 
 
+def switched_off(value: str | None) -> bool:
+    """Whether an environment variable's value turns a switch off (``off``,
+    ``0``, ``false``, ``no``, ``none`` or empty, any case; unset is not off).
+    The cache's and the executable store's switches read alike."""
+    return value is not None and value.strip().lower() in _OFF
+
+
 def cache_dir() -> Path | None:
     """The directory the cache would use, or ``None`` when disabled by the user."""
     value = os.environ.get(ENV_VAR)
     if value is not None:
-        return None if value.strip().lower() in _OFF else Path(value).expanduser()
+        return None if switched_off(value) else Path(value).expanduser()
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "formation" / "jax"
 

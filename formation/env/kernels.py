@@ -342,10 +342,7 @@ def _prepare(reset_fn, step_fn, key, params, command, params_buffers) -> Future 
 
 
 def _store_key(fn, args) -> str | None:
-    try:
-        return fn.key(args) if isinstance(fn, Program) else None
-    except Exception:  # noqa: BLE001 - no key: the program compiles as without the store
-        return None
+    return fn.key(args) if isinstance(fn, Program) else None
 
 
 def _compile(fn, lowered, key):

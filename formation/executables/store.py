@@ -60,10 +60,7 @@ _local = threading.local()
 def store_dir() -> Path | None:
     """The store's directory, or ``None`` when it is off (see the module docstring)."""
     value = os.environ.get(ENV_VAR, "on").strip()
-    if value.lower() in cache_mod._OFF:
-        return None
-    formation_dir = os.environ.get(cache_mod.ENV_VAR)
-    if formation_dir is not None and formation_dir.strip().lower() in cache_mod._OFF:
+    if cache_mod.switched_off(value) or cache_mod.switched_off(os.environ.get(cache_mod.ENV_VAR)):
         return None
     jax_dir = jax.config.jax_compilation_cache_dir
     if not jax_dir or "://" in str(jax_dir) or not jax.config.jax_enable_compilation_cache:
@@ -237,10 +234,15 @@ class Program:
         return self.jitted(*args)
 
     def key(self, args) -> str | None:
-        """This program's key for arguments like ``args``, or ``None`` when the store is off."""
+        """This program's key for arguments like ``args``, or ``None`` when the
+        store is off or the key cannot be made (the program then compiles as
+        without the store)."""
         if store_dir() is None or not _install_recorder():
             return None
-        return program_key(self.name, self.static, args, compiler_options=self.compiler_options, donate_argnums=self.donate_argnums)
+        try:
+            return program_key(self.name, self.static, args, compiler_options=self.compiler_options, donate_argnums=self.donate_argnums)
+        except Exception:  # noqa: BLE001 - no key only costs a compile
+            return None
 
     def stored(self, key: str | None) -> bool:
         """Whether the store has an entry (read or not) for ``key``."""

@@ -113,10 +113,7 @@ class ChunkRunner:
         program = compiled(self.scenario, dtype=jnp.float32)
         times = {}
         w, c = time.perf_counter(), time.process_time()
-        try:
-            store_key = program.key((keys,))
-        except Exception:  # noqa: BLE001 - no key: compile as without the store
-            store_key = None
+        store_key = program.key((keys,))
         if store_key is not None and program.load(store_key):
             times["load"] = (time.perf_counter() - w, time.process_time() - c)
             self._ready = True
