@@ -55,13 +55,11 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from common import machine  # noqa: E402
+from world_kernels import DT_S, SUBSTEPS, kernel_a, kernel_b  # noqa: E402
 
 from formation.world import default_pieces, default_world_params, in_pieces, initial_world_state, step  # noqa: E402
 from formation.world.pieces import split_count  # noqa: E402
 
-SUBSTEPS = 50
-DT_S = 0.01
-MASS_KG, INERTIA_KG_M2 = 4.436, 1.092
 GRID = ((1, 1), (256, 4), (4096, 4), (1024, 32))
 
 
@@ -141,80 +139,6 @@ def _kernel_inputs(n, rng):
     vy = np.sin(th) * s[:, 3] + np.cos(th) * s[:, 4]
     z = tuple(jnp.asarray(v, jnp.float32) for v in (s[:, 0], s[:, 1], th, vx, vy, s[:, 5]))
     return z, tuple(jnp.asarray(w[:, i], jnp.float32) for i in range(3))
-
-
-def kernel_a(z, w, n_steps):
-    """RK4, six (n,) arrays, cos/sin at every stage."""
-    fx, fy, tau = w
-    inv_m, alpha = 1.0 / MASS_KG, tau / INERTIA_KG_M2
-    h, sixth = 0.5 * DT_S, DT_S / 6.0
-
-    def f(th, vx, vy, r):
-        c, s = jnp.cos(th), jnp.sin(th)
-        return vx, vy, r, (c * fx - s * fy) * inv_m, (s * fx + c * fy) * inv_m, alpha
-
-    def sub(z, _):
-        k1 = f(*z[2:])
-        z2 = [zi + h * ki for zi, ki in zip(z, k1)]
-        k2 = f(*z2[2:])
-        z3 = [zi + h * ki for zi, ki in zip(z, k2)]
-        k3 = f(*z3[2:])
-        z4 = [zi + DT_S * ki for zi, ki in zip(z, k3)]
-        k4 = f(*z4[2:])
-        return tuple(zi + sixth * (a + 2 * b + 2 * c + d) for zi, a, b, c, d in zip(z, k1, k2, k3, k4)), None
-
-    return jax.lax.scan(sub, z, None, length=SUBSTEPS * n_steps)[0]
-
-
-def _rot(phi):
-    p2 = phi * phi
-    return 1.0 - p2 * (0.5 - p2 * (1.0 / 24.0)), phi * (1.0 - p2 * (1.0 / 6.0 - p2 * (1.0 / 120.0)))
-
-
-def kernel_b(z, w, n_steps):
-    """RK4, six (n,) arrays, heading cos/sin carried and rotated by series,
-    recomputed once per control step: the ceiling."""
-    fx, fy, tau = w
-    inv_m, alpha = 1.0 / MASS_KG, tau / INERTIA_KG_M2
-    h, sixth = 0.5 * DT_S, DT_S / 6.0
-
-    def acc(c, s):
-        return (c * fx - s * fy) * inv_m, (s * fx + c * fy) * inv_m
-
-    def sub(carry, _):
-        x, y, th, vx, vy, r, c, s = carry
-        r2 = r + h * alpha
-        r4 = r + DT_S * alpha
-        stages = []
-        for phi in (h * r, h * r2, DT_S * r2):
-            dc, ds = _rot(phi)
-            stages.append((c * dc - s * ds, s * dc + c * ds))
-        a1 = acc(c, s)
-        a2 = acc(*stages[0])
-        a3 = acc(*stages[1])
-        a4 = acc(*stages[2])
-        v2 = (vx + h * a1[0], vy + h * a1[1])
-        v3 = (vx + h * a2[0], vy + h * a2[1])
-        v4 = (vx + DT_S * a3[0], vy + DT_S * a3[1])
-        dth = sixth * (r + 4.0 * r2 + r4)
-        dc, ds = _rot(dth)
-        return (
-            x + sixth * (vx + 2 * v2[0] + 2 * v3[0] + v4[0]),
-            y + sixth * (vy + 2 * v2[1] + 2 * v3[1] + v4[1]),
-            th + dth,
-            vx + sixth * (a1[0] + 2 * a2[0] + 2 * a3[0] + a4[0]),
-            vy + sixth * (a1[1] + 2 * a2[1] + 2 * a3[1] + a4[1]),
-            r4,
-            c * dc - s * ds,
-            s * dc + c * ds,
-        ), None
-
-    def control(z, _):
-        c, s = jnp.cos(z[2]), jnp.sin(z[2])
-        out = jax.lax.scan(sub, (*z, c, s), None, length=SUBSTEPS)[0]
-        return out[:6], None
-
-    return jax.lax.scan(control, z, None, length=n_steps)[0]
 
 
 def kernel_rate(kernel, n, n_steps, repeats, shape: tuple[int, ...] | None = None, pieces=None) -> float:
