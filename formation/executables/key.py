@@ -14,16 +14,27 @@ Promises:
   - the backend's platform, platform version, device kinds and count, and
     the process count;
   - ``XLA_FLAGS``, ``LIBTPU_INIT_ARGS`` and every ``JAX_*`` environment
-    variable, and the current value of *every* JAX config option (x64, the
-    default matmul precision, threefry partitionable, the default PRNG, dtype
-    promotion, ... 133 of them on jax 0.10: all, rather than a list that
-    could miss one);
+    variable that is not a JAX config option's, and the current value of
+    *every* JAX config option (x64, the default matmul precision, threefry
+    partitionable, the default PRNG, dtype promotion, ... 133 of them on jax
+    0.10: all, rather than a list that could miss one) but the four of
+    :data:`CACHE_PLACEMENT_OPTIONS`, which say where and whether JAX's cache
+    keeps an entry, not what is compiled. A config option's own variable
+    (``JAX_ENABLE_X64``, ``JAX_COMPILATION_CACHE_DIR``, ...) is left out
+    because JAX reads it into that option, whose value is in the key: so the
+    CLI, where :mod:`formation.cache` sets the cache's variables before JAX's
+    import, and the Python API, where it sets the same options by
+    ``jax.config.update``, share their keys;
   - the program's name, its compiler options and donated arguments;
   - the static configuration the traced function closes over
     (:func:`static_digest`: every field of the frozen dataclasses, tuples,
     dicts, numbers by ``repr``, arrays by dtype, shape and bytes, functions
     by qualified name, defaults and closure; a value of a type it does not
-    know turns the store off for that program instead of guessing);
+    know turns the store off for that program instead of guessing), but the
+    fields of :data:`MESSAGE_ONLY_FIELDS` (a scenario's ``source``, the path
+    it was loaded from, only named in error messages: a scenario loaded by a
+    relative and by an absolute path lowers to the same program, checked by
+    ``tests/test_executable_key.py``, and shares its key);
   - every argument's pytree structure and aval (shape, dtype, weak type) and,
     for a JAX array, its sharding.
 
@@ -52,6 +63,22 @@ import numpy as np
 #: Bumped whenever an entry's layout changes (part of every key and entry).
 FORMAT = 1
 
+#: JAX options that place JAX's persistent cache or decide which compiles it
+#: keeps (never what a compile makes), left out of the key: the test suite keeps
+#: every compile (minimum time 0) where the CLI keeps 0.2 s or more, and a moved
+#: cache directory keeps its keys. (``jax_persistent_cache_enable_xla_caches``
+#: stays in: it adds XLA's GPU caches to a compile's options.)
+CACHE_PLACEMENT_OPTIONS = frozenset({
+    "jax_compilation_cache_dir",
+    "jax_compilation_cache_max_size",
+    "jax_persistent_cache_min_compile_time_secs",
+    "jax_persistent_cache_min_entry_size_bytes",
+})
+
+#: Dataclass fields that no traced program reads (shown in messages only), by
+#: the class's qualified name: left out of :func:`static_digest`.
+MESSAGE_ONLY_FIELDS = {"formation.scenario.schema.Scenario": frozenset({"source"})}
+
 _warned: set[str] = set()
 
 
@@ -79,7 +106,10 @@ def _feed(h, x) -> None:
         h.update(np.ascontiguousarray(a).tobytes())
     elif dataclasses.is_dataclass(x) and not isinstance(x, type):
         h.update(f"dc:{name}(".encode())
+        skip = MESSAGE_ONLY_FIELDS.get(name, ())
         for f in dataclasses.fields(x):
+            if f.name in skip:
+                continue
             h.update(f"{f.name}=".encode())
             _feed(h, getattr(x, f.name))
         h.update(b")")
@@ -162,7 +192,7 @@ def _process_digest() -> str:
 
     devices = jax.devices()
     backend = devices[0].client
-    env = {k: v for k, v in os.environ.items() if k.startswith("JAX_") or k in ("XLA_FLAGS", "LIBTPU_INIT_ARGS")}
+    env = _environment()
     facts = (
         FORMAT,
         source_digest(),
@@ -183,12 +213,30 @@ def _process_digest() -> str:
     return static_digest(facts)
 
 
+def _option_names() -> list[str]:
+    from jax._src import config as jax_config
+
+    return sorted(jax_config.config._value_holders)
+
+
+def _environment() -> dict:
+    """The environment variables of the key: ``XLA_FLAGS``, ``LIBTPU_INIT_ARGS``
+    and the ``JAX_*`` ones that are no config option's (those are read into
+    their option, in the key by :func:`_config_values`)."""
+    options = {name.upper() for name in _option_names()}
+    return {
+        k: v for k, v in sorted(os.environ.items())
+        if k in ("XLA_FLAGS", "LIBTPU_INIT_ARGS") or (k.startswith("JAX_") and k not in options)
+    }
+
+
 def _config_values() -> dict:
-    """Every JAX config option's value as this thread sees it."""
+    """Every JAX config option's value as this thread sees it, but
+    :data:`CACHE_PLACEMENT_OPTIONS`."""
     from jax._src import config as jax_config
 
     holders = jax_config.config._value_holders
-    return {name: repr(holders[name].value) for name in sorted(holders)}
+    return {name: repr(holders[name].value) for name in _option_names() if name not in CACHE_PLACEMENT_OPTIONS}
 
 
 def _arg_facts(args) -> tuple:
