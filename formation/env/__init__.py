@@ -10,6 +10,8 @@
   ``torchrl``) -- the trainers' wrappers (``docs/env.md``, "Wrappers").
 * :func:`env_names`, :func:`make_env`, :func:`register_pettingzoo` --
   versioned names (``docking_v1``, ...) and PettingZoo's registry.
+* :func:`sync_dispatch` -- before JAX starts: run CPU programs on the
+  calling thread (the adapter's step without a pool hand-off).
 
 Imports are lazy: ``import formation.env`` does not pull in PettingZoo.
 """
@@ -35,6 +37,7 @@ _EXPORTS = {
     "env_names": "formation.env.registry",
     "make_env": "formation.env.registry",
     "register_pettingzoo": "formation.env.registry",
+    "sync_dispatch": "formation.env.dispatch",
     "element_names": "formation.controllers.observe",
     "obs_size": "formation.controllers.observe",
 }
