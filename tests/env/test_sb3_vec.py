@@ -28,8 +28,23 @@ N_ENVS = 2
 
 
 @pytest.fixture(scope="module")
-def vec():
+def step_traces():
+    """Traces of the env's step (``count_step_traces``) in this module's vector
+    kernels, which are fresh (kernels cached before the patch would not count):
+    every test here shares them, so they compile once for the module."""
+    with pytest.MonkeyPatch.context() as mp:
+        traces = count_step_traces(mp)
+        mp.setattr(sb3_vec, "vec_kernels", functools.lru_cache()(sb3_vec.vec_kernels.__wrapped__))
+        yield traces
+
+
+def _vec():
     return FormationVecEnv(MULTI, N_ENVS, action_mode="motion", max_steps=MAX_STEPS, resample_every=3)
+
+
+@pytest.fixture(scope="module")
+def vec(step_traces):
+    return _vec()
 
 
 def _run(vec, seed, steps):
@@ -95,14 +110,13 @@ def _rewards(vec, seed, steps=3):
     return obs0, np.asarray(rewards)
 
 
-def test_params_act_without_a_new_trace(monkeypatch):
+def test_params_act_without_a_new_trace(step_traces):
     """A dearer gram of air (for every environment, then for one) lowers the
     rewards and changes nothing else; no dispersion changes the start; the
-    step's Python body is traced once for all of them (counted in it)."""
-    traces = count_step_traces(monkeypatch)
-    # Fresh kernels for this test (the module's cached ones were traced before the patch).
-    monkeypatch.setattr(sb3_vec, "vec_kernels", functools.lru_cache()(sb3_vec.vec_kernels.__wrapped__))
-    vec = FormationVecEnv(MULTI, N_ENVS, action_mode="motion", max_steps=MAX_STEPS, resample_every=3)
+    step's Python body is traced once for all of them (counted in it), and for
+    the module's other tests too (a vector env of its own, on the module's kernels)."""
+    traces = step_traces
+    vec = _vec()
     obs0, rew = _rewards(vec, 3)
     vec.set_params({"air_cost_per_g": 5.0})
     obs0_d, rew_d = _rewards(vec, 3)
