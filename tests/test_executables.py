@@ -237,3 +237,61 @@ def test_warm_store_gives_the_same_sweep_without_tracing(tmp_path):
     off = child("off")
     assert off["stages"] == ["compile", "lower", "trace"] and not off["loaded"]
     assert warm["hash"] == cold["hash"] == off["hash"]
+
+
+#: A child on a private, empty cache: the adapter's first step, then (unless
+#: it is told to leave at once with ``os._exit``) 10 more, every output hashed.
+DEFER_CHILD = r"""
+import hashlib, json, os, sys
+import numpy as np
+import formation
+env = formation.parallel_env(scenario="goto_v1", action_mode="wrench")
+obs, _ = env.reset(seed=1)
+h = hashlib.sha256(np.asarray([obs[a] for a in env.possible_agents]).tobytes())
+rng = np.random.default_rng(0)
+for i in range(11):
+    o, r, te, tr, info = env.step({a: rng.uniform(-1, 1, 3).astype(np.float32) for a in env.agents})
+    if sys.argv[1] == "exit-now":
+        os._exit(0)
+    for a in o:
+        h.update(o[a].tobytes()); h.update(np.float64(r[a]).tobytes())
+print(json.dumps({"hash": h.hexdigest(), "loaded": env._step_fn.loaded is not None}))
+"""
+
+
+@pytest.mark.slow
+def test_deferred_cache_write_leaves_whole_entries(tmp_path):
+    """The step's persistent-cache entry is written from its second call on: a
+    cold start that exits normally leaves JAX's entry and the store's, and the
+    next start loads both; one that leaves at once (``os._exit``) leaves no
+    partial entry, and every store entry names an entry that is there."""
+    from jax._src import compilation_cache
+
+    def child(cache, how="normal"):
+        env = dict(os.environ, FORMATION_CACHE_DIR=str(cache))
+        env.pop("JAX_COMPILATION_CACHE_DIR", None)
+        env.pop("FORMATION_EXECUTABLE_STORE", None)
+        done = subprocess.run([sys.executable, "-c", DEFER_CHILD, how], env=env, cwd=ROOT, capture_output=True, text=True, check=True)
+        lines = done.stdout.strip().splitlines()
+        return json.loads(lines[-1]) if lines else None
+
+    def whole(cache):
+        entries = sorted(cache.glob("*-cache"))
+        for entry in entries:  # each one decompresses: none is partial
+            assert compilation_cache.decompress_executable(entry.read_bytes())
+        index = list((cache / "executables").glob("env-*.bin"))
+        for item in index:  # the index names only entries that are written
+            assert any(e.name[: -len("-cache")] in item.read_bytes().decode("latin-1") for e in entries)
+        # (small helpers may be written too where they take over the cache's minimum compile time)
+        return sum(e.name.startswith(("jit_reset-", "jit_step-")) for e in entries), len(index)
+
+    cache = tmp_path / "cache"
+    cold = child(cache)
+    assert not cold["loaded"] and whole(cache) == (2, 2)
+    warm = child(cache)
+    assert warm["loaded"] and warm["hash"] == cold["hash"]
+    left = tmp_path / "left"
+    assert child(left, "exit-now") is None
+    whole(left)
+    again = child(left)
+    assert again["hash"] == cold["hash"] and whole(left) == (2, 2)

@@ -332,7 +332,9 @@ def _prepare(reset_fn, step_fn, key, params, command, params_buffers) -> Future 
         lowered = _lower_step(step_fn, traced.out_info, command, params_buffers)
     except Exception:  # noqa: BLE001 - the real call raises it with its own traceback
         return None
-    future = _worker().submit(_compile, step_fn, lowered, step_key)
+    # The step's persistent-cache entry is written from its second call on
+    # (formation.executables: about 0.5 s off the path to the first step).
+    future = _worker().submit(_compile, step_fn, lowered, step_key, defer_write=True)
     _READYING[step_fn] = (os.getpid(), future)
     try:
         _compile(reset_fn, traced.lower(), reset_key)
@@ -345,8 +347,8 @@ def _store_key(fn, args) -> str | None:
     return fn.key(args) if isinstance(fn, Program) else None
 
 
-def _compile(fn, lowered, key):
-    return fn.compile(lowered, key) if isinstance(fn, Program) else lowered.compile()
+def _compile(fn, lowered, key, *, defer_write=False):
+    return fn.compile(lowered, key, defer_write=defer_write) if isinstance(fn, Program) else lowered.compile()
 
 
 def _lower_step(step_fn, reset_out_info, command, params_buffers):
@@ -361,7 +363,7 @@ def _load_step(reset_fn, step_fn, step_key, key, params, command, params_buffers
     if step_fn.load(step_key):
         return
     out_info = jax.eval_shape(reset_fn.jitted, key, params)
-    _compile(step_fn, _lower_step(step_fn, out_info, command, params_buffers), step_key)
+    _compile(step_fn, _lower_step(step_fn, out_info, command, params_buffers), step_key, defer_write=True)
 
 
 def _pending(step_fn) -> Future | None:

@@ -30,10 +30,26 @@ Promises:
   calls go to the loaded executable (its C++ dispatch) and fall back to the
   jitted function for arguments it was not compiled for; everything else
   (``trace``, ``lower``, ...) is the jitted function's.
+* ``Program.compile(..., defer_write=True)`` (the adapter's step) takes JAX's
+  persistent-cache write off the path to the first call: JAX computes its key
+  and misses as usual, but its write of the freshly compiled executable is
+  handed to a background thread that starts with the program's second call
+  (so after its first call's caller has had the outputs: serializing and
+  compressing hold the GIL for about 0.45 s of CPU, ``docs/performance.md``,
+  "A cold compile") or at exit. It writes the same bytes under
+  the same key as JAX would (``executable.serialize()``, JAX's own framing
+  and compression), atomically (a temporary file, then ``os.replace``), and
+  only then the store's entry naming it. A process that ends first waits
+  for the write at exit (so a cold start that exits at once still leaves a
+  warm cache); one killed meanwhile leaves at most a temporary file, never
+  a partial entry. Where JAX's cache is not a plain local directory without
+  eviction, nothing is deferred; where JAX would not write the entry (a
+  short compile, host callbacks), nothing is written.
 """
 
 from __future__ import annotations
 
+import atexit
 import functools
 import hashlib
 import io
@@ -93,8 +109,13 @@ def _install_recorder() -> bool:
 
     @functools.wraps(write)
     def cache_write(cache_key, *args, **kwargs):
-        out = write(cache_key, *args, **kwargs)
         seen = getattr(_local, "seen", None)
+        if seen is not None and getattr(_local, "defer", False) and not kwargs:
+            # (compile_time_s, module_name, backend, executable, host_callbacks):
+            # a fresh executable, just compiled by JAX's _compile_and_write_cache.
+            seen.append(("deferred", cache_key, args))
+            return None
+        out = write(cache_key, *args, **kwargs)
         if seen is not None:
             seen.append(("write", cache_key))
         return out
@@ -102,6 +123,80 @@ def _install_recorder() -> bool:
     compiler._cache_read, compiler._cache_write = cache_read, cache_write
     compiler._formation_recorder = True
     return True
+
+# --- JAX's entry, written after the first call ---------------------------------
+
+
+def _plain_jax_cache():
+    """JAX's persistent cache where a deferred write can be atomic (a local
+    ``LRUCache`` without eviction, JAX's default), else ``None``."""
+    from jax._src import compilation_cache, lru_cache
+
+    backend = jax.devices()[0].client
+    cache = compilation_cache._get_cache(backend)
+    if type(cache) is not lru_cache.LRUCache or cache.eviction_enabled:
+        return None
+    return cache
+
+
+def _write_jax_entry(cache_key: str, compile_time_s, module_name, backend, executable, host_callbacks) -> bool:
+    """JAX's ``_cache_write`` of a fresh executable, with the file written
+    atomically; ``True`` where the entry exists afterwards."""
+    from jax._src import compilation_cache, distributed, lru_cache, monitoring
+
+    if distributed.global_state.process_id != 0 or host_callbacks:
+        return False
+    if compile_time_s < jax.config.jax_persistent_cache_min_compile_time_secs:
+        return False
+    cache = _plain_jax_cache()
+    if cache is None:
+        return False
+    path = cache.path / f"{cache_key}{lru_cache._CACHE_SUFFIX}"
+    if path.exists():
+        return True
+    data = compilation_cache.combine_executable_and_time(executable.serialize(), int(compile_time_s))
+    data = compilation_cache.compress_executable(data)
+    if len(data) < jax.config.jax_persistent_cache_min_entry_size_bytes:
+        return False
+    monitoring.record_event("/jax/compilation_cache/cache_misses")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return True
+
+
+class _DeferredWrite:
+    """A background thread that writes JAX's entry of one fresh compile, then
+    the store's entry naming it, once :meth:`release` is called (the program's
+    second call) or at exit (see the module docstring)."""
+
+    def __init__(self, job):
+        self.job, self.go, self.called = job, threading.Event(), False
+        # A daemon, so that exit is not blocked before atexit releases it;
+        # atexit then waits for it (its file appears whole or not at all).
+        self.thread = threading.Thread(target=self._run, name="formation-cache-write", daemon=True)
+        self.thread.start()
+        atexit.register(self.finish)
+
+    def _run(self):
+        self.go.wait()
+        try:
+            self.job()
+        except Exception as err:  # noqa: BLE001 - an unwritten entry only costs the next start a compile
+            _warn_once("deferred", f"cannot write a compile's cache entry ({type(err).__name__}: {err})")
+
+    def release(self):
+        self.go.set()
+
+    def finish(self):
+        self.go.set()
+        if self.thread.is_alive() and self.thread is not threading.current_thread():
+            self.thread.join()
+        atexit.unregister(self.finish)
+
 
 # --- entries -------------------------------------------------------------------
 
@@ -220,11 +315,15 @@ class Program:
         self.name, self.jitted, self.static = name, jitted, static
         self.compiler_options, self.donate_argnums = compiler_options, tuple(donate_argnums)
         self.loaded = None
+        #: The deferred cache write of this program's compile, started by its second call.
+        self.writing: _DeferredWrite | None = None
 
     def __getattr__(self, attr):  # trace, lower, _cache_size, ...: the jitted function's
         return getattr(self.jitted, attr)
 
     def __call__(self, *args):
+        if self.writing is not None:
+            self._count_call()
         compiled = self.loaded
         if compiled is not None:
             try:
@@ -232,6 +331,18 @@ class Program:
             except TypeError:  # arguments it was not compiled for (checked before it runs)
                 pass
         return self.jitted(*args)
+
+    def _count_call(self):
+        # The deferred cache write starts with the second call, when the first
+        # one's caller has had its outputs: released as the first call
+        # returned, the writer took the GIL while the caller still read them
+        # (0.28 s of CPU and 1.7 s of wall on the first step, load 12).
+        writing = self.writing
+        if writing.called:
+            self.writing = None
+            writing.release()
+        else:
+            writing.called = True
 
     def key(self, args) -> str | None:
         """This program's key for arguments like ``args``, or ``None`` when the
@@ -259,18 +370,30 @@ class Program:
             self.loaded = compiled
         return compiled is not None
 
-    def compile(self, lowered, key: str | None):
+    def compile(self, lowered, key: str | None, *, defer_write: bool = False):
         """``lowered.compile()``, stored under ``key`` when JAX's persistent
-        cache read or wrote this compile's entry (see the module docstring)."""
+        cache read or wrote this compile's entry; with ``defer_write``, JAX's
+        write of a fresh compile and the store's entry are written from the
+        program's second call on, or at exit (see the module docstring)."""
         if key is None:
             return lowered.compile()
         _local.seen = seen = []
+        _local.defer = defer_write and _plain_jax_cache() is not None
         try:
             compiled = lowered.compile()
         finally:
-            _local.seen = None
+            _local.seen, _local.defer = None, False
         directory = store_dir()
-        if directory is not None and len(seen) == 1:
+        if len(seen) == 1 and seen[0][0] == "deferred":
+            _, jax_key, args = seen[0]
+            name = self.name
+
+            def job():
+                if _write_jax_entry(jax_key, *args) and directory is not None:
+                    save(directory, name, key, compiled, jax_key)
+
+            self.writing = _DeferredWrite(job)
+        elif directory is not None and len(seen) == 1:
             save(directory, self.name, key, compiled, seen[0][1])
         return compiled
 
