@@ -5,6 +5,7 @@ fresh Python process (issue 15: <= 3 s with a warm cache, <= 10 s cold).
     python benchmarks/bench_start.py --warm 5 --cold 0  # reuse the cache dir
     python benchmarks/bench_start.py --scenario docking_v1 --mode duty
     python benchmarks/bench_start.py --cold 0 --warm 4 --against /tmp/old  # A, B, A, B, ...
+    python benchmarks/bench_start.py --cold 3 --warm 0 --against /tmp/old  # cold A, B, A, B, ...
 
 Each child process runs::
 
@@ -15,12 +16,17 @@ Each child process runs::
 
 and reports wall clock (``time.perf_counter`` from the interpreter's start,
 so Python's own start-up is counted) and this process's CPU time (user +
-system, ``os.times``, children excluded) at each stage. "cold" runs get an
+system, ``os.times``, children excluded) at each stage. "to step s" is the
+wall clock from the child's launch to its first step's return, the figure a
+user waits for; "wall s" and "CPU s" are the whole process, its exit
+included (where the adapter writes the step's persistent-cache entry after
+that first step, a cold start's exit waits for the write). "cold" runs get an
 empty cache directory (``FORMATION_CACHE_DIR``); "warm" runs reuse the one the
 first run filled (the executable store, ``formation.executables``, is in that
 directory too; ``FORMATION_EXECUTABLE_STORE=off`` in the environment turns it
-off in the children). ``--against REPO`` alternates each warm start with one
-of another checkout (sharing the warm directory), in fresh processes. The load average is printed beside each line: wall clock
+off in the children). ``--against REPO`` alternates each start with one of
+another checkout, in fresh processes (cold ones each in a new directory,
+warm ones sharing the warm directory). The load average is printed beside each line: wall clock
 on a shared machine is inflated by the other jobs, CPU time much less.
 Timings are printed, never asserted.
 """
@@ -60,7 +66,7 @@ mark("reset")
 acts = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents} if sys.argv[2] != "motion" else {a: 0 for a in env.agents}
 env.step(acts)
 mark("step")
-json.dump({"marks": marks, "load": os.getloadavg()[0]}, sys.stdout)
+json.dump({"marks": marks, "step_epoch": time.time(), "load": os.getloadavg()[0]}, sys.stdout)
 """
 
 
@@ -69,6 +75,7 @@ def run_child(scenario: str, mode: str, cache: str, repo: Path = ROOT) -> dict:
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     # Python's start-up is part of what a user waits for: time the whole child too.
     before = os.times()
+    launch = time.time()
     t = time.perf_counter()
     out = subprocess.run([sys.executable, "-c", CHILD, scenario, mode], env=env, cwd=repo, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t
@@ -77,6 +84,7 @@ def run_child(scenario: str, mode: str, cache: str, repo: Path = ROOT) -> dict:
         raise SystemExit(f"child failed (rc {out.returncode}):\n{out.stderr[-3000:]}")
     res = json.loads(out.stdout.strip().splitlines()[-1])
     res["process_wall_s"] = wall
+    res["to_step_s"] = res["step_epoch"] - launch
     res["process_cpu_s"] = (after.children_user - before.children_user) + (after.children_system - before.children_system)
     return res
 
@@ -86,7 +94,7 @@ def row(kind: str, res: dict) -> list:
     stages = []
     for (_, _, c0), (_, _, c1) in itertools.pairwise(marks):
         stages.append(f"{c1 - c0:.2f}")
-    return [kind, f"{res['process_wall_s']:.2f}", f"{res['process_cpu_s']:.2f}", " / ".join(stages), f"{res['load']:.1f}"]
+    return [kind, f"{res['to_step_s']:.2f}", f"{res['process_wall_s']:.2f}", f"{res['process_cpu_s']:.2f}", " / ".join(stages), f"{res['load']:.1f}"]
 
 
 def main() -> None:
@@ -97,7 +105,7 @@ def main() -> None:
     p.add_argument("--warm", type=int, default=3, help="warm starts (after one filling run if --cold 0 and the directory is new)")
     p.add_argument("--cache", default=None, help="cache directory for the warm runs (default: a new temporary one)")
     p.add_argument("--repo", type=Path, default=ROOT, help="checkout whose formation the children import (default: this one)")
-    p.add_argument("--against", type=Path, default=None, help="another checkout: each warm start alternates with one of it")
+    p.add_argument("--against", type=Path, default=None, help="another checkout: each start alternates with one of it")
     args = p.parse_args()
     repos = [args.repo] + ([args.against] if args.against else [])
 
@@ -105,12 +113,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="formation-start-") as tmp:
         warm_dir = args.cache or os.path.join(tmp, "warm")
         for i in range(args.cold):
-            # The first cold run fills the warm runs' directory. Not a rename
-            # afterwards: JAX's cache key holds the directory's path (through an
-            # XLA option it derives from it), so moved entries are never hit.
-            first = i == 0 and args.cache is None
-            cold_dir = warm_dir if first else os.path.join(tmp, f"cold{i}")
-            rows.append(row("cold", run_child(args.scenario, args.mode, cold_dir, args.repo)))
+            for j, repo in enumerate(repos):
+                # The first cold run fills the warm runs' directory. Not a rename
+                # afterwards: JAX's cache key holds the directory's path (through an
+                # XLA option it derives from it), so moved entries are never hit.
+                first = i == 0 and j == 0 and args.cache is None
+                cold_dir = warm_dir if first else os.path.join(tmp, f"cold{i}-{j}")
+                rows.append([str(repo)] * (len(repos) > 1) + row("cold", run_child(args.scenario, args.mode, cold_dir, repo)))
         # Both checkouts share the warm directory: the same programs have the
         # same persistent-cache keys (a checkout without the executable store
         # does not read its index).
@@ -120,10 +129,10 @@ def main() -> None:
             for repo in repos:
                 rows.append([str(repo)] * (len(repos) > 1) + row("warm", run_child(args.scenario, args.mode, warm_dir, repo)))
         if len(repos) > 1:
-            rows = [r if len(r) == 6 else ["", *r] for r in rows]
+            rows = [r if len(r) == 7 else ["", *r] for r in rows]
 
     print(f"{', '.join(map(str, repos))}: {args.scenario}, action_mode={args.mode}; {os.cpu_count()} cores; python {sys.version.split()[0]}")
-    headers = ["checkout"] * (len(repos) > 1) + ["cache", "wall s", "CPU s", "CPU s: import / constructor / reset / step", "load"]
+    headers = ["checkout"] * (len(repos) > 1) + ["cache", "to step s", "wall s", "CPU s", "CPU s: import / constructor / reset / step", "load"]
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
     print("| " + " | ".join(h.ljust(w) for h, w in zip(headers, widths)) + " |")
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
