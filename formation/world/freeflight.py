@@ -70,27 +70,28 @@ def pattern_force_bound_n(magnitude_n, thrusters, coef, timing) -> jnp.ndarray:
         fx, fy = jnp.sum(w * cx, axis=-1), jnp.sum(w * cy, axis=-1)
         return jnp.sqrt(fx * fx + fy * fy) + stuck_n
     on = pwm.on_substeps(magnitude_n, thrusters.max_thrust_n, timing)  # (A, N)
-    # The wrench reaches the sums through a barrier, computed once: fused
-    # into them, XLA CPU re-evaluated the deviates' inverse error function in
-    # each of the N x N terms (16 evaluations per deviate, about 8 % of a
-    # docking sweep's flights; docs/performance.md, "The world step").
-    cx, cy = jax.lax.optimization_barrier((cx, cy))
+    # The sums' operands reach them through a barrier, computed once: fused
+    # into them, XLA CPU re-evaluated the deviates' inverse error function
+    # (16 evaluations per deviate, about 8 % of a docking sweep's flights;
+    # docs/performance.md, "The world step") and the duty's rounding in
+    # each of the N x N terms.
     free_on = jnp.where(stuck, -1, on)  # a stuck valve is in no set
+    on, free_on, cx, cy = jax.lax.optimization_barrier((on, free_on, cx, cy))
+    # (A, M, N): valve n is open whenever valve m is (the set at threshold m).
+    # Its force as selects summed valve by valve, elementwise: as one
+    # (A, M, N) product XLA CPU called a matrix library for 16,384 products
+    # of 8 x 8, 5 % of a 4,096 x 4 world step. Where the bound lands only
+    # picks the loop, and both loops give the same bits there
+    # (formation.world.substeps).
+    inside = free_on[:, None, :] >= on[:, :, None]
     n = on.shape[-1]
-    force = None
-    for m in range(n):
-        # The set at threshold m (valve n is open whenever valve m is), its
-        # force as selects summed valve by valve: elementwise, (A,) arrays.
-        # As one (A, M, N) product XLA CPU called a matrix library for
-        # 16,384 products of 8 x 8, 5 % of a 4,096 x 4 world step. Where the
-        # bound lands only picks the loop, and both loops give the same bits
-        # there (formation.world.substeps).
-        inside = [free_on[:, k] >= on[:, m] for k in range(n)]
-        fx = sum((jnp.where(inside[k], cx[:, k], 0.0) for k in range(1, n)), jnp.where(inside[0], cx[:, 0], 0.0))
-        fy = sum((jnp.where(inside[k], cy[:, k], 0.0) for k in range(1, n)), jnp.where(inside[0], cy[:, 0], 0.0))
-        f_m = jnp.where(on[:, m] > 0, jnp.sqrt(fx * fx + fy * fy), 0.0)
-        force = f_m if force is None else jnp.maximum(force, f_m)
-    return force + stuck_n
+    fx = sum((jnp.where(inside[..., k], cx[:, None, k], 0.0) for k in range(1, n)), jnp.where(inside[..., 0], cx[:, None, 0], 0.0))
+    fy = sum((jnp.where(inside[..., k], cy[:, None, k], 0.0) for k in range(1, n)), jnp.where(inside[..., 0], cy[:, None, 0], 0.0))
+    force = jnp.where(on > 0, jnp.sqrt(fx * fx + fy * fy), 0.0)  # (A, M)
+    largest = force[:, 0]
+    for m in range(1, n):
+        largest = jnp.maximum(largest, force[:, m])
+    return largest + stuck_n
 
 
 def reach_bound_m(params: WorldParams, state: WorldState, force_n, body) -> jnp.ndarray:

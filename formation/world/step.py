@@ -107,7 +107,19 @@ def step(
             pattern, new_buffer = full[:s_count], full[s_count:]
         else:
             new_buffer = state.delayed_valve_open
-        valves = is_open = pwm.apply_faults(pattern, th.stuck_closed, th.stuck_open, pwm.faults_begun(th.fault_start_s, state.time_s, timing))
+        begun = pwm.faults_begun(th.fault_start_s, state.time_s, timing)
+        valves = is_open = pwm.apply_faults(pattern, th.stuck_closed, th.stuck_open, begun)
+        period = timing.substeps_per_period
+        if d == 0 and period < s_count and s_count % period == 0:
+            # Without delay the pattern repeats every PWM period unless a
+            # stuck valve's fault begins inside the step (substeps.ValvePattern).
+            # Counted in floats: with parameters fixed at trace time and no
+            # stuck valve, the boolean form is a constant of the batch's
+            # shape, which XLA folded for 2.4 s of each compile (x * 0.0
+            # is no constant: it is NaN for a NaN x).
+            stuck = (th.stuck_closed | th.stuck_open).astype(dtype)
+            onsets = jnp.sum(stuck * (begun[0] != begun[-1]).astype(dtype))
+            valves = substeps.ValvePattern(is_open=is_open, periodic=onsets == 0)
 
     # Constant over the control step: per-firing noise, and from it the
     # full-supply wrench and thrust of each substep; the rigid body and tilt.

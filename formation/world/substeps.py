@@ -19,7 +19,12 @@ Promises:
 * Both sum the step's per-substep drive (:func:`formation.slider.drive_sums`)
   from the per-valve weights they are handed, so that the weights arrive
   computed (``docs/performance.md``, "Third pass").
-* The valves come as the ``(S, A, N)`` pattern after faults, or as a
+* A :class:`ValvePattern` that repeats every PWM period (``periodic``)
+  has its first period's drive summed and repeated, the whole pattern's
+  drive bit for bit (one branch per batch under ``vmap``: the whole
+  pattern's sums if any table's pattern does not repeat).
+* The valves come as the ``(S, A, N)`` pattern after faults (bare, or in a
+  :class:`ValvePattern`), or as a
   :class:`ValveCommand` (``substep_chunk > 0``, no command delay): then each
   block of ``substep_chunk`` substeps expands its own rows of the same pattern
   (:func:`formation.pwm.block_pattern`, faults from their onsets), so no
@@ -91,6 +96,22 @@ class ValveCommand:
 
     command: jnp.ndarray
     time_s: jnp.ndarray
+
+
+@pytree_dataclass
+class ValvePattern:
+    """A control step's whole valve pattern, and whether it repeats.
+
+    Attributes:
+        is_open: ``(S, A, N)`` valves after faults (bool, or open fractions).
+        periodic: scalar bool: every row equals the row one PWM period
+            earlier (no command delay, and no stuck valve whose fault begins
+            inside the step), so the drive of the first period's rows, repeated,
+            is the drive of every substep (:func:`_whole_drive`).
+    """
+
+    is_open: jnp.ndarray
+    periodic: jnp.ndarray
 
 
 def _block_columns(params: WorldParams, valves: ValveCommand, index) -> list:
@@ -239,10 +260,38 @@ def _indexed(drive):
     return drive, jnp.arange(jax.tree.leaves(drive)[0].shape[0], dtype=jnp.int32)
 
 
-def _whole_drive(valves, coef, thrust_per_open):
+def _pattern_drive(operand, consts):
+    is_open, _ = operand
+    return slider_model.drive_sums(is_open, *consts)
+
+
+def _period_drive(operand, consts):
+    """:func:`_pattern_drive` of a pattern that repeats every period: the
+    first period's rows (summed before the branch, its operand: fused into
+    the repetition XLA CPU summed them again for every substep), repeated
+    as whole blocks (as a tile, a broadcast, it computed each element's
+    source index). The same products and sums of the same values, so the
+    same bits."""
+    is_open, rows = operand
+    repeats = is_open.shape[0] // jax.tree.leaves(rows)[0].shape[0]
+    return jax.tree.map(lambda r: jnp.concatenate([r] * repeats, axis=0), rows)
+
+
+def _whole_drive(valves, coef, thrust_per_open, params: WorldParams):
     """The drive of every substep at once, for a whole ``(S, A, N)`` pattern
-    (``None`` for a :class:`ValveCommand`: its blocks build their own)."""
-    return None if isinstance(valves, ValveCommand) else slider_model.drive_sums(valves, coef, thrust_per_open)
+    (``None`` for a :class:`ValveCommand`: its blocks build their own). A
+    :class:`ValvePattern` that repeats has its first period's drive repeated
+    (one branch per batch under ``vmap``, the whole pattern's if any table's
+    does not repeat): summed over all ``S`` rows, the four drive sums read
+    the ``(E, S, A, N)`` pattern in 8 strided columns each and were 12-15 %
+    of a 4,096 x 4 world step (docs/performance.md, "The world step")."""
+    if isinstance(valves, ValveCommand):
+        return None
+    if not isinstance(valves, ValvePattern):
+        return slider_model.drive_sums(valves, coef, thrust_per_open)
+    period = params.slider.timing.substeps_per_period
+    rows = slider_model.drive_sums(valves.is_open[:period], coef, thrust_per_open)
+    return broadphase.batch_cond(valves.periodic, _period_drive, _pattern_drive, (valves.is_open, rows), (coef, thrust_per_open))
 
 
 def _loop(one, init, valves, drive, params: WorldParams, coef, thrust_per_open):
@@ -257,7 +306,8 @@ def _loop(one, init, valves, drive, params: WorldParams, coef, thrust_per_open):
     dtype, trace = coef.dtype, params.trace_substeps
     if not isinstance(valves, ValveCommand):
         carry, ys = _scan(one, init, _indexed(drive), params.substep_chunk)
-        return carry, _pattern_sums(valves, ys, dtype, trace)
+        is_open = valves.is_open if isinstance(valves, ValvePattern) else valves
+        return carry, _pattern_sums(is_open, ys, dtype, trace)
     s, chunk = params.slider.timing.substeps_per_control, params.substep_chunk
     _check_chunk(s, chunk)
 
@@ -317,7 +367,7 @@ def full_substeps(operand, consts):
     """
     init, valves = operand
     params, body, group, latch_root, latch_offset, coef, thrust_per_open, in_use = consts
-    drive = _whole_drive(valves, coef, thrust_per_open)
+    drive = _whole_drive(valves, coef, thrust_per_open, params)
     sp = params.slider
     a = params.n_agents
 
@@ -350,7 +400,7 @@ def free_substeps(operand, consts):
     closest approach as the full loop's contact gate records it."""
     init, valves = operand
     params, body, group, _, _, coef, thrust_per_open, _ = consts
-    drive = _whole_drive(valves, coef, thrust_per_open)
+    drive = _whole_drive(valves, coef, thrust_per_open, params)
     sp = params.slider
     a = params.n_agents
     track = 1 < a < broadphase.SWEEP_MIN_AGENTS
