@@ -95,6 +95,16 @@ def cost_logger():
     return CostLogger()
 
 
+def folderless_logger(verbose: int):
+    """SB3's logger for ``learn`` without the folder it would make: SB3 makes an
+    empty ``SB3-<date>`` folder in the temporary directory at every ``learn``
+    that has no tensorboard log, even at ``verbose=0``, and never removes it.
+    Its outputs are the ones SB3 picks by itself (stdout at ``verbose >= 1``)."""
+    from stable_baselines3.common.logger import HumanOutputFormat, Logger
+
+    return Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if verbose >= 1 else [])
+
+
 def main(argv=None) -> int:
     from stable_baselines3 import PPO
 
@@ -145,6 +155,7 @@ def main(argv=None) -> int:
         verbose=args.verbose,
         device="cpu",
     )
+    model.set_logger(folderless_logger(args.verbose))
     model.learn(total_timesteps=args.timesteps, callback=cost_logger())
     vec.close()
     returns = [e["r"] for e in model.ep_info_buffer]
