@@ -12,9 +12,11 @@ MPE2's ``simple_spread`` (``_v4`` in MPE2 1.2, ``_v3`` before; 3 agents;
 skipped, and said so, if ``mpe2`` is not installed), in the same run. One
 formation step is 0.5 s of simulated time: 50 RK4 substeps per agent, PWM,
 air, contacts, sensing and (wrench mode) one allocation, in one device call;
-one MPE2 step is one Euler step. ``--sync-dispatch`` runs every table with
-JAX's CPU programs on the calling thread (:func:`formation.env.sync_dispatch`);
-the first line says which dispatch ran.
+one MPE2 step is one Euler step. Every table runs with the dispatch a script
+gets that builds its env first: JAX's CPU programs on the calling thread
+(:func:`formation.env.dispatch.prefer_sync_for_envs`, the adapter's default);
+``--async-dispatch`` keeps JAX's default pool hand-off instead
+(``FORMATION_CPU_DISPATCH=async``); the first line says which dispatch ran.
 
 Table 2: environment-steps and agent-control-steps per second of
 ``jax.jit(jax.vmap(env.step))`` inside a ``lax.scan`` of ``--steps`` steps
@@ -260,9 +262,9 @@ def main(argv=None) -> int:
     p.add_argument("--skip-pettingzoo", action="store_true")
     p.add_argument("--skip-functional", action="store_true")
     p.add_argument(
-        "--sync-dispatch",
+        "--async-dispatch",
         action="store_true",
-        help="formation.env.sync_dispatch() first: JAX runs CPU programs on the calling thread (every table; docs/env.md)",
+        help="FORMATION_CPU_DISPATCH=async: JAX's default launch on a pool thread, not the adapter's synchronous choice (every table; docs/env.md)",
     )
     p.add_argument("--sb3", action="store_true", help="table 3: SB3 vector envs (needs stable-baselines3, supersuit)")
     p.add_argument("--sb3-scenario", default="rendezvous_v1")
@@ -278,11 +280,11 @@ def main(argv=None) -> int:
     p.add_argument("--torch-threads-update", type=int, default=0, help="torch threads during PPO's update only, both paths (0: as --torch-threads)")
     args = p.parse_args(argv)
 
-    if args.sync_dispatch:
-        from formation.env import sync_dispatch
+    if args.async_dispatch:
+        os.environ["FORMATION_CPU_DISPATCH"] = "async"
+    from formation.env.dispatch import prefer_sync_for_envs
 
-        if not sync_dispatch():
-            print("--sync-dispatch: JAX had already started; dispatch unchanged")
+    prefer_sync_for_envs()  # what the first parallel_env() of a script does, before JAX starts here
     import jax
 
     dispatch = "async" if jax.config.read("jax_cpu_enable_async_dispatch") else "sync"

@@ -97,6 +97,7 @@ def test_left_out_names_exist():
     from formation.scenario.schema import Scenario
 
     assert ex_key.CACHE_PLACEMENT_OPTIONS <= set(jax_config.config._value_holders)
+    assert ex_key.CLIENT_OPTIONS <= set(jax_config.config._value_holders)
     assert set(ex_key.MESSAGE_ONLY_FIELDS) == {f"{Scenario.__module__}.{Scenario.__qualname__}"}
     assert ex_key.MESSAGE_ONLY_FIELDS[f"{Scenario.__module__}.{Scenario.__qualname__}"] <= {f.name for f in dataclasses.fields(Scenario)}
 

@@ -9,8 +9,12 @@ Promises:
   option once, when it makes the client), and returns whether it did: False,
   and nothing changed, once any JAX computation or ``jax.devices()`` has run.
 * Results are the same bits either way (the same executables; only the
-  thread that runs them changes). Nothing in formation calls it: it is the
-  user's choice for the process (``docs/env.md``, "How the adapter is fast").
+  thread that runs them changes), and the executable store keys both alike.
+* :func:`prefer_sync_for_envs`, which the PettingZoo adapter's constructor
+  calls, turns synchronous dispatch on where JAX has not started yet, unless
+  ``FORMATION_CPU_DISPATCH=async`` is set (``docs/env.md``, "How the adapter
+  is fast"). Where JAX has started, nothing changes: a process that ran JAX
+  first keeps the dispatch it chose.
 
 Why: by default XLA:CPU's client hands each launch to its pool (async
 dispatch), unless HLO cost analysis counts the program under 1,000 flops.
@@ -28,8 +32,15 @@ from __future__ import annotations
 
 import jax
 
+import os
+
 #: JAX's option (``jax._src.xla_bridge``) read when the CPU client is made.
 ASYNC_DISPATCH_OPTION = "jax_cpu_enable_async_dispatch"
+
+#: ``async`` keeps JAX's default for a process that builds a PettingZoo env
+#: first; ``sync`` (or unset) lets the adapter choose synchronous dispatch.
+ENV_VAR = "FORMATION_CPU_DISPATCH"
+CHOICES = ("sync", "async")
 
 
 def backends_started() -> bool:
@@ -50,3 +61,22 @@ def sync_dispatch() -> bool:
         return not jax.config.read(ASYNC_DISPATCH_OPTION)
     jax.config.update(ASYNC_DISPATCH_OPTION, False)
     return True
+
+
+def prefer_sync_for_envs() -> bool:
+    """The PettingZoo adapter's default: synchronous dispatch if JAX has not
+    started and ``$FORMATION_CPU_DISPATCH`` is not ``async``.
+
+    Why a default: a PettingZoo step is synchronous by contract (it returns
+    NumPy dicts, so nothing can overlap it), and a script usually builds its
+    env before any other JAX work. At idle the step took 283 / 351 / 437 us
+    (goto / docking / rendezvous, wrench) synchronous against 313 / 485 / 443
+    us asynchronous, and 20-30 % less CPU (``docs/performance.md``, "The
+    PettingZoo step"). Returns whether synchronous dispatch is on.
+    """
+    choice = os.environ.get(ENV_VAR, "sync").strip().lower() or "sync"
+    if choice not in CHOICES:
+        raise ValueError(f"{ENV_VAR}={os.environ[ENV_VAR]!r}: expected one of {', '.join(CHOICES)}")
+    if choice == "async":
+        return not jax.config.read(ASYNC_DISPATCH_OPTION)
+    return sync_dispatch()

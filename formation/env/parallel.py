@@ -50,6 +50,7 @@ from formation.env import actions as act_mod
 from formation.env import render as render_mod
 from formation.env.actions import N_MOTIONS
 from formation.env.config import make_config
+from formation.env.dispatch import prefer_sync_for_envs
 from formation.env.functional import FormationEnv
 from formation.env.kernels import (
     AGENT_INFO,
@@ -108,6 +109,9 @@ class FormationParallelEnv(ParallelEnv):
     ) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
+        # Before any JAX work: the step's programs on this thread, not the pool's,
+        # where JAX has not started (formation.env.dispatch; FORMATION_CPU_DISPATCH).
+        prefer_sync_for_envs()
         self._init_args = dict(
             scenario=scenario,
             render_mode=render_mode,

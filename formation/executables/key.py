@@ -19,7 +19,8 @@ Promises:
     partitionable, the default PRNG, dtype promotion, ... 133 of them on jax
     0.10: all, rather than a list that could miss one) but the four of
     :data:`CACHE_PLACEMENT_OPTIONS`, which say where and whether JAX's cache
-    keeps an entry, not what is compiled. A config option's own variable
+    keeps an entry, not what is compiled, and :data:`CLIENT_OPTIONS` (the CPU
+    client's dispatch thread). A config option's own variable
     (``JAX_ENABLE_X64``, ``JAX_COMPILATION_CACHE_DIR``, ...) is left out
     because JAX reads it into that option, whose value is in the key: so the
     CLI, where :mod:`formation.cache` sets the cache's variables before JAX's
@@ -74,6 +75,12 @@ CACHE_PLACEMENT_OPTIONS = frozenset({
     "jax_persistent_cache_min_compile_time_secs",
     "jax_persistent_cache_min_entry_size_bytes",
 })
+
+#: JAX options read when a backend's client is made, not by a compile:
+#: ``jax_cpu_enable_async_dispatch`` says which thread launches a CPU program
+#: (:mod:`formation.env.dispatch`), and a program compiled in either mode is
+#: the same executable (the same bits: ``tests/env/test_dispatch.py``).
+CLIENT_OPTIONS = frozenset({"jax_cpu_enable_async_dispatch"})
 
 #: Dataclass fields that no traced program reads (shown in messages only), by
 #: the class's qualified name: left out of :func:`static_digest`.
@@ -232,11 +239,11 @@ def _environment() -> dict:
 
 def _config_values() -> dict:
     """Every JAX config option's value as this thread sees it, but
-    :data:`CACHE_PLACEMENT_OPTIONS`."""
+    :data:`CACHE_PLACEMENT_OPTIONS` and :data:`CLIENT_OPTIONS`."""
     from jax._src import config as jax_config
 
     holders = jax_config.config._value_holders
-    return {name: repr(holders[name].value) for name in _option_names() if name not in CACHE_PLACEMENT_OPTIONS}
+    return {name: repr(holders[name].value) for name in _option_names() if name not in CACHE_PLACEMENT_OPTIONS | CLIENT_OPTIONS}
 
 
 def _arg_facts(args) -> tuple:
