@@ -138,7 +138,7 @@ class WorldParams:
             valve pattern once and runs the ``S`` substeps as one loop (batched
             rollouts, sweeps); ``c`` (a divisor of ``S``, ``S`` itself included)
             runs ``S / c`` blocks of ``c`` substeps, each building its own valve
-            rows (``formation.world.substeps.ValveCommand``): the same states bit
+            rows (``formation.world.valves.ValveCommand``): the same states bit
             for bit in ``"pwm"`` actuation, the mean thrust summed block by block.
             A layout option of the compiled program, not of the model (the
             PettingZoo adapter sets it: ``formation.env.kernels.substep_chunk``).

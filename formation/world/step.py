@@ -47,6 +47,7 @@ from formation.world.contact import separation_m
 from formation.world.freeflight import force_bound_n, free_flight, pattern_force_bound_n
 from formation.world.params import WorldParams, check_agent_axis, tilt_accel_m_s2
 from formation.world.state import StepEvents, SubstepTrace, WorldState
+from formation.world.valves import ValveCommand, ValvePattern
 
 
 def step(
@@ -95,8 +96,8 @@ def step(
     if params.substep_chunk and d == 0:
         # Small programs (the PettingZoo adapter sets substep_chunk): no
         # (S, A, N) pattern; each block of substeps expands the command into
-        # its own rows, the same values (substeps.ValveCommand).
-        valves = substeps.ValveCommand(command=pwm.control_command(magnitude_n, th.max_thrust_n, timing), time_s=state.time_s)
+        # its own rows, the same values (formation.world.valves.ValveCommand).
+        valves = ValveCommand(command=pwm.control_command(magnitude_n, th.max_thrust_n, timing), time_s=state.time_s)
         new_buffer = state.delayed_valve_open
     else:
         # The valves of every substep of the step: (S, A, N), after delay and faults.
@@ -112,14 +113,14 @@ def step(
         period = timing.substeps_per_period
         if d == 0 and period < s_count and s_count % period == 0:
             # Without delay the pattern repeats every PWM period unless a
-            # stuck valve's fault begins inside the step (substeps.ValvePattern).
+            # stuck valve's fault begins inside the step (formation.world.valves.ValvePattern).
             # Counted in floats: with parameters fixed at trace time and no
             # stuck valve, the boolean form is a constant of the batch's
             # shape, which XLA folded for 2.4 s of each compile (x * 0.0
             # is no constant: it is NaN for a NaN x).
             stuck = (th.stuck_closed | th.stuck_open).astype(dtype)
             onsets = jnp.sum(stuck * (begun[0] != begun[-1]).astype(dtype))
-            valves = substeps.ValvePattern(is_open=is_open, periodic=onsets == 0)
+            valves = ValvePattern(is_open=is_open, periodic=onsets == 0)
 
     # Constant over the control step: per-firing noise, and from it the
     # full-supply wrench and thrust of each substep; the rigid body and tilt.

@@ -8,12 +8,12 @@ import pytest
 
 from formation import pwm
 from formation import slider as slider_model
-from formation.world import default_world_params, substeps
+from formation.world import default_world_params, valves
 
 
 @pytest.mark.slow  # compiles the two branches of the drive under vmap
 def test_period_drive_is_the_pattern_drive_bit_for_bit():
-    """:func:`substeps._whole_drive` of a :class:`substeps.ValvePattern`
+    """:func:`valves.whole_drive` of a :class:`valves.ValvePattern`
     equals :func:`formation.slider.drive_sums` of its whole pattern, every
     leaf bit for bit, when the batch's patterns repeat (the period's rows
     repeated) and when one does not (the whole pattern's sums for all)."""
@@ -27,7 +27,7 @@ def test_period_drive_is_the_pattern_drive_bit_for_bit():
     thrust = jnp.asarray(rng.uniform(0.5, 1.5, (e, a, n)), jnp.float32)
 
     def drive(is_open, periodic, c, t):
-        return substeps._whole_drive(substeps.ValvePattern(is_open=is_open, periodic=periodic), c, t, params)
+        return valves.whole_drive(valves.ValvePattern(is_open=is_open, periodic=periodic), c, t, params)
 
     expected = jax.vmap(slider_model.drive_sums)(pattern, coef, thrust)
     for periodic in (np.ones(e, bool), np.arange(e) != 2):
