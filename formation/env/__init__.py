@@ -26,7 +26,7 @@ _EXPORTS = {
     "RewardConfig": "formation.env.config",
     "make_config": "formation.env.config",
     "FormationEnv": "formation.env.functional",
-    "AutoReset": "formation.env.functional",
+    "AutoReset": "formation.env.autoreset",
     "EnvState": "formation.env.functional",
     "EnvParams": "formation.env.params",
     "default_params": "formation.env.params",

@@ -19,7 +19,7 @@ Promises:
   (``max_steps`` reached) is reported only for agents not terminated; a
   phase that times out exactly at the last step counts as truncation. An
   episode is over when every agent is terminated or truncated (``state.done``
-  all True); :class:`AutoReset` restarts it from a start drawn ahead.
+  all True); :class:`~formation.env.autoreset.AutoReset` restarts it from a start drawn ahead.
 * A step is :func:`formation.pipeline.advance` then
   :func:`formation.pipeline.perceive`, the functions the rollout flies.
 * The same key and actions give the same trajectory.
@@ -45,7 +45,7 @@ from formation.env import bounds
 from formation.env import reward as reward_mod
 from formation.env.config import EnvConfig
 from formation.env.params import EnvParams, default_params, sample_run
-from formation.pytree import pytree_dataclass, where_tree
+from formation.pytree import pytree_dataclass
 from formation.scenario import Scenario, load, sample
 from formation.scenario.schema import N_THRUSTERS
 from formation.shapes import Actions, AgentFlags, Key, Magnitudes, Observations, PerAgent
@@ -68,7 +68,7 @@ class EnvState:
             shown (for the progress shaping).
         valve_fraction: ``(A, N)`` fraction of the last step each valve was open.
         episode_return: ``(A,)`` sum of rewards this episode.
-        next_start: ``None``, or under :class:`AutoReset` the ``(obs, EnvState)``
+        next_start: ``None``, or under :class:`~formation.env.autoreset.AutoReset` the ``(obs, EnvState)``
             the next episode starts from (sampled ahead).
     """
 
@@ -350,67 +350,3 @@ class FormationEnv:
     def null_actions(self) -> Actions:
         """Actions that fire nothing, ``(A,) + action_shape``."""
         return act_mod.null_action(self.config.action_mode, self.n_agents, self.n_thrusters, self.dtype)
-
-
-#: ``fold_in`` tag of the key the next episode's start is drawn with (from a reset's key).
-NEXT_START_TAG = 1
-
-
-@dataclasses.dataclass(frozen=True)
-class AutoReset:
-    """Wrap a :class:`FormationEnv` so that ``step`` restarts finished episodes
-    (brax's auto-reset: the start is drawn ahead and selected with ``where``).
-
-    * ``reset(key)`` is the env's ``reset(key)`` (the same first episode), and
-      also draws the start of the *next* episode, ``env.reset(fold_in(key,
-      NEXT_START_TAG))``, into ``state.next_start``.
-    * ``step`` has the env's signature. When the episode ends (``state.done``
-      all True after the step) it returns the stored start's observation and
-      state instead, and puts the old episode's last observation in
-      ``info["final_obs"]`` and its return in ``info["episode_return"]``
-      (``info["episode_done"]`` says when). No reset is computed in ``step``:
-      the start is selected with ``where`` (under ``vmap`` a computed reset
-      would run every step, for every environment).
-    * Every episode after the first starts from the stored start until
-      :meth:`resample` draws a new one (the per-step keys still differ, so
-      the episodes do too). Trainers call it once per iteration
-      (:mod:`formation.env.ippo` does), which costs one reset per iteration
-      instead of one per step.
-    """
-
-    env: FormationEnv
-
-    def __getattr__(self, name):
-        if name == "env":
-            raise AttributeError(name)
-        return getattr(self.env, name)
-
-    def __hash__(self) -> int:
-        return hash(("autoreset", self.env))
-
-    def reset(self, key: Key, params: EnvParams | None = None) -> tuple[Observations, EnvState]:
-        obs, state = self.env.reset(key, params)
-        return obs, self.resample(jax.random.fold_in(key, NEXT_START_TAG), state, params)
-
-    def resample(self, key: Key, state: EnvState, params: EnvParams | None = None) -> EnvState:
-        """``state`` with a new start for the next episode, drawn with ``key``."""
-        return state.replace(next_start=self.env.reset(key, params))
-
-    def step(
-        self, key: Key, state: EnvState, actions: Actions, params: EnvParams | None = None
-    ) -> tuple[Observations, EnvState, PerAgent, AgentFlags, AgentFlags, dict]:
-        k_step, _ = jax.random.split(key)  # the second half was the old per-step reset's key
-        return self.step_keyed(k_step, state, actions, params)
-
-    def step_keyed(
-        self, k_step: Key, state: EnvState, actions: Actions, params: EnvParams | None = None
-    ) -> tuple[Observations, EnvState, PerAgent, AgentFlags, AgentFlags, dict]:
-        """:meth:`step` with the env step's own key given (``step`` derives it
-        from its key): the rollout's teacher mode flies its own key schedule."""
-        obs, new_state, reward, term, trunc, info = self.env.step(k_step, state, actions, params)
-        over = jnp.all(new_state.done)
-        obs0, state0 = state.next_start
-        out_obs = jnp.where(over, obs0, obs)
-        out_state = where_tree(over, state0.replace(next_start=state.next_start), new_state)
-        info = dict(info, final_obs=obs, episode_done=over, episode_return=new_state.episode_return)
-        return out_obs, out_state, reward, term, trunc, info

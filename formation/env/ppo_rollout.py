@@ -51,8 +51,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from formation.env import classical
+from formation.env.autoreset import AutoReset
 from formation.env.costs import COST_KEYS
-from formation.env.functional import AutoReset, FormationEnv
+from formation.env.functional import FormationEnv
 from formation.env.ppo_nets import CountedJit, greedy_action, logp_entropy, mlp_apply, random_action, sample_action
 
 #: Rollout modes (a traced int32); TEACHER only in a rollout made with ``teacher=True``.

@@ -53,8 +53,9 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
 from formation.env.actions import N_MOTIONS
+from formation.env.autoreset import AutoReset
 from formation.env.config import make_config
-from formation.env.functional import AutoReset, FormationEnv
+from formation.env.functional import FormationEnv
 from formation.env.kernels import compiler_options
 from formation.env.packing import Packer
 from formation.env.params import as_params

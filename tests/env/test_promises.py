@@ -17,7 +17,7 @@ from env_case import SMALL, adapter, fly_fixed, scripted
 from formation import shapes
 from formation.env import AutoReset
 from formation.env.costs import COST_KEYS, price
-from formation.env.functional import NEXT_START_TAG
+from formation.env.autoreset import NEXT_START_TAG
 from formation.tasks import Failure
 
 #: Agreement of the documented reward formula with the env's reward (float64).
