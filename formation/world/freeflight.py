@@ -85,8 +85,14 @@ def pattern_force_bound_n(magnitude_n, thrusters, coef, timing) -> jnp.ndarray:
     # (formation.world.substeps).
     inside = free_on[:, None, :] >= on[:, :, None]
     n = on.shape[-1]
-    fx = sum((jnp.where(inside[..., k], cx[:, None, k], 0.0) for k in range(1, n)), jnp.where(inside[..., 0], cx[:, None, 0], 0.0))
-    fy = sum((jnp.where(inside[..., k], cy[:, None, k], 0.0) for k in range(1, n)), jnp.where(inside[..., 0], cy[:, None, 0], 0.0))
+
+    def set_sums(c):  # (A, M): the component c (A, N) summed over each set
+        total = jnp.where(inside[..., 0], c[:, None, 0], 0.0)
+        for k in range(1, n):
+            total = total + jnp.where(inside[..., k], c[:, None, k], 0.0)
+        return total
+
+    fx, fy = set_sums(cx), set_sums(cy)
     force = jnp.where(on > 0, jnp.sqrt(fx * fx + fy * fy), 0.0)  # (A, M)
     largest = force[:, 0]
     for m in range(1, n):
