@@ -30,9 +30,9 @@ not do (``docs/performance.md``, "The PettingZoo step").
 
 from __future__ import annotations
 
-import jax
-
 import os
+
+import jax
 
 #: JAX's option (``jax._src.xla_bridge``) read when the CPU client is made.
 ASYNC_DISPATCH_OPTION = "jax_cpu_enable_async_dispatch"

@@ -19,10 +19,9 @@ Promises:
 * Both sum the step's per-substep drive (:func:`formation.slider.drive_sums`)
   from the per-valve weights they are handed, so that the weights arrive
   computed (``docs/performance.md``, "Third pass").
-* A :class:`~formation.world.valves.ValvePattern` that repeats every PWM period (``periodic``)
-  has its first period's drive summed and repeated, the whole pattern's
-  drive bit for bit (one branch per batch under ``vmap``: the whole
-  pattern's sums if any table's pattern does not repeat).
+* A :class:`~formation.world.valves.ValvePattern`'s drive is
+  :func:`formation.world.valves.whole_drive`'s (a repeating pattern's first
+  period, repeated: the whole pattern's drive bit for bit).
 * The valves come as the ``(S, A, N)`` pattern after faults (bare, or in a
   :class:`~formation.world.valves.ValvePattern`), or as a
   :class:`~formation.world.valves.ValveCommand` (``substep_chunk > 0``, no command delay): then each
