@@ -100,8 +100,10 @@ def test_summary_rate_is_the_rows_mean(reference):
 
 def test_interrupt_then_resume(reference, tmp_path):
     out = tmp_path / "r.parquet"
+    # One chunk at a time, so the two saved are the first two: from threads the
+    # chunks finish in any order (chunks 0 and 2 were saved in one run).
     with pytest.raises(KeyboardInterrupt):
-        run_sweep(spec(chunk_size=8), out, progress=False, interrupt_after=2)
+        run_sweep(spec(chunk_size=8), out, progress=False, interrupt_after=2, threads=1)
     parts = parts_dir(out)
     names = sorted(p.name for p in parts.glob("runs_*"))
     assert not out.exists() and names == ["runs_00000000_00000008.parquet", "runs_00000008_00000016.parquet"]
