@@ -39,7 +39,6 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from formation import pwm
 from formation import slider as slider_model
 from formation.pytree import pytree_dataclass
 from formation.world import broadphase, latch
