@@ -55,7 +55,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from common import machine  # noqa: E402
-from world_kernels import DT_S, SUBSTEPS, kernel_a, kernel_b  # noqa: E402
+from world_kernels import SUBSTEPS, kernel_a, kernel_b  # noqa: E402
 
 from formation.world import default_pieces, default_world_params, in_pieces, initial_world_state, step  # noqa: E402
 from formation.world.pieces import split_count  # noqa: E402
@@ -341,7 +341,7 @@ def main() -> None:
     print(f"# {machine()}; float32; best of {args.repeats}, alternated")
     print("# as/s = agent-substeps per second (10 ms each); a = RK4 with cos/sin per stage; b = carried rotation (ceiling),")
     print("# flat (n,) arrays (the headline) and shaped as the world's (envs, agents) arrays (b EA)")
-    print(f"# world: the faster of the jitted rollout flown by formation.world.in_pieces, the batch in k equal pieces at once from")
+    print("# world: the faster of the jitted rollout flown by formation.world.in_pieces, the batch in k equal pieces at once from")
     print(f"# k threads (k = the largest divisor of envs up to {pieces}), and the same rollout called whole ('one program'; k = 1")
     print("# when it ran faster), as for the kernels a, b: both are what a user of the batched world can call.")
     head = "| envs x agents | k | world as/s | one program as/s | kernel a as/s | ceiling b as/s | b EA as/s | world / a | world / b EA | **world / ceiling** |"

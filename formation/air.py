@@ -344,7 +344,6 @@ def substep(state: AirState, air: AirParams, thrust_full_n, dt_s, index=None) ->
     rate = bearing_flow_kg_s(pressure, air) + thrust_full_n * _flow_per_newton(state, air, state.flux_factor)
     want = jnp.maximum(rate * dt_s, 0.0)
     mass = tank_mass_kg(state)
-    pa = air.ambient_pressure_bar
     if air.thermal:
         # The floor is the mass at ambient pressure at the temperature the
         # gas would reach: drawing less only warms it more, so the tank ends

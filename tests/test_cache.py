@@ -5,7 +5,6 @@ JAX configuration is untouched)."""
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 

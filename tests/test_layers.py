@@ -5,7 +5,6 @@ enforces them: a module that imports a layer above its own fails here, naming
 the import chain.
 """
 
-import os
 import re
 from pathlib import Path
 

@@ -47,7 +47,6 @@ from __future__ import annotations
 import functools
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv

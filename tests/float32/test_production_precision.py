@@ -6,7 +6,6 @@ dtypes production gives (float32 values, int32 indices)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 from pettingzoo.test import parallel_api_test
 
 from formation.env import AutoReset, FormationEnv, make_config, parallel_env
