@@ -10,7 +10,9 @@ Promises:
   whose predicate is False. Differentiable forward and reverse (derivatives go
   through the plain ``lax.cond``).
 * :func:`when_any` skips work that is a no-op for members whose predicate is
-  False (the contact impulses when no pair is within reach).
+  False (the contact impulses when no pair is within reach); under a large
+  ``vmap`` it runs on the members that need it only, or (``compact=False``,
+  the docking weld's gate) on the whole batch when any member does.
 * :func:`gate` and :func:`contact_branch` are a substep's contact gate and
   contact work (touches, events, impulses): all pairs as ``(A, A)`` arrays
   below ``BROAD_MIN_AGENTS`` discs, from it on the cells broad phase
@@ -91,15 +93,25 @@ def _batch_cond_jvp(true_fn, false_fn, primals, tangents):
     return jax.jvp(lambda o, c: _cond(true_fn, false_fn, pred, o, c), (state, consts), tangents[1:])
 
 
-def when_any(pred, fn, state, consts):
+def when_any(pred, fn, state, consts, compact: bool = True):
     """``fn(state, consts)`` if ``pred``, else ``(state, zeros)`` (``fn``'s
     second output zeroed): ``fn`` must leave a member whose ``pred`` is False
     unchanged, with zeros as its second output. Under ``vmap`` nothing runs
     when no member's predicate holds; when at most
     :func:`compact_capacity` members' do, ``fn`` runs on those members only
     (gathered, then scattered back); else on the whole batch. The same
-    result every way (``fn`` is the identity on the others)."""
-    return _when_any(fn, pred, state, consts)
+    result every way (``fn`` is the identity on the others).
+
+    ``compact=False`` (a predicate that rarely holds and is the same for
+    every substep of a loop, such as the docking weld's): no gathering; under
+    ``vmap`` of a large batch ``fn`` runs on the whole batch, inside a loop
+    of at most one trip, when any member's predicate holds. Why: the
+    compaction's counting, gather and scatter ran every substep whether or
+    not a member needed it, about 20 small thunks (``docs/performance.md``,
+    "The world step": 1.01-1.02x of a 4,096 x 4 world step in two pieces,
+    none on one core), and a loop updates its carry in place where a
+    conditional that passes the state through copies it."""
+    return _when_any(fn, compact, pred, state, consts)
 
 
 def _skip(fn, state, consts):
@@ -126,8 +138,8 @@ def _when_any_plain(fn, pred, state, consts):
     return jax.lax.cond(pred, fn, functools.partial(_skip, fn), state, consts)
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _when_any(fn, pred, state, consts):
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+def _when_any(fn, compact, pred, state, consts):
     @jax.custom_batching.custom_vmap
     def gated(pred, state, consts):
         return _when_any_plain(fn, pred, state, consts)
@@ -137,6 +149,9 @@ def _when_any(fn, pred, state, consts):
         pred_batched, state_batched, consts_batched = in_batched
         axes = jax.tree.map(lambda b: 0 if b else None, (state_batched, consts_batched))
         cap = compact_capacity(axis_size) if pred_batched else 0
+        if cap and not compact:
+            out = _whole_once(fn, axes, axis_size, jnp.any(pred), state, consts, state_batched)
+            return out, jax.tree.map(lambda _: True, out)
         if cap:
             count = jnp.sum(pred, dtype=jnp.int32)
             member = jnp.nonzero(pred, size=cap, fill_value=axis_size)[0]
@@ -198,8 +213,23 @@ def _gathered_then_whole(fn, axes, axis_size, cap, count, member, state, consts,
     return jax.lax.while_loop(lambda t: t[0], once, (count > cap, out))[1]
 
 
+def _whole_once(fn, axes, axis_size, run, state, consts, state_batched):
+    """``fn`` vmapped over the whole batch if ``run``, else the state and
+    zeros, as a loop of at most one trip (:func:`when_any`, ``compact=False``)."""
+    full = jax.tree.map(lambda v, b: _batched(v, b, axis_size), state, state_batched)
+    every = (jax.tree.map(lambda _: 0, state_batched), axes[1])
+    whole = jax.vmap(fn, in_axes=every, axis_size=axis_size)
+    extra = jax.tree.map(lambda e: jnp.zeros(e.shape, e.dtype), jax.eval_shape(whole, full, consts)[1])
+
+    def once(t):
+        _, (s, _) = t
+        return jnp.zeros((), bool), whole(s, consts)
+
+    return jax.lax.while_loop(lambda t: t[0], once, (run, (full, extra)))[1]
+
+
 @_when_any.defjvp
-def _when_any_jvp(fn, primals, tangents):
+def _when_any_jvp(fn, compact, primals, tangents):
     pred, state, consts = primals
     return jax.jvp(lambda o, c: _when_any_plain(fn, pred, o, c), (state, consts), tangents[1:])
 

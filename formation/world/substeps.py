@@ -255,7 +255,10 @@ def full_substeps(operand, consts):
                 latch_root, latch_offset, sp.platform.mass_kg, sp.platform.inertia_kg_m2,
                 flight.grounded, ~carry.lost,
             )  # fmt: skip
-            kin, _ = broadphase.when_any(_in_use(jnp.any(latch_root >= 0), in_use), _weld_branch, flight.kin, weld_consts)
+            # Its predicate holds for a whole step or not at all: no compaction.
+            kin, _ = broadphase.when_any(
+                _in_use(jnp.any(latch_root >= 0), in_use), _weld_branch, flight.kin, weld_consts, compact=False
+            )
             flight = flight.replace(kin=kin)
         kin, lost, carry = _interactions(params, flight.kin, flight.grounded, carry, group, in_use)
         carry = carry.replace(flight=flight.replace(kin=kin), lost=lost, used_kg=carry.used_kg + used)

@@ -3,6 +3,8 @@ as all pairs (per substep, over rollouts, through the overflow fallback,
 under vmap and grad), and the batch-level branches are exact under vmap and
 differentiable."""
 
+import functools
+
 import jax
 
 jax.config.update("jax_enable_x64", True)
@@ -169,39 +171,46 @@ def test_latch_groups_exchange_no_impulses_in_the_cells(size_m):
     assert np.asarray(free)[same & ~np.eye(A, dtype=bool)].any() or size_m == 12.0  # packed: groups did touch
 
 
-def _gated_double(x, c):
+def _gated_double(x, c, compact=True):
     """``when_any`` on ``x[0] > 0``: scales ``x`` by ``c`` and flags it (the
     identity with a False flag where ``x[0] <= 0``, as ``when_any`` asks)."""
 
     def fn(x, c):
         return jnp.where(x[0] > 0, x * c, x), x[0] > 0
 
-    return broadphase.when_any(x[0] > 0, fn, x, c)
+    return broadphase.when_any(x[0] > 0, fn, x, c, compact=compact)
 
 
-GATED = jax.jit(jax.vmap(_gated_double))
+#: Compacted (gathered members), and the whole batch in a one-trip loop
+#: (``compact=False``, the docking weld's gate).
+GATED = {
+    compact: jax.jit(jax.vmap(functools.partial(_gated_double, compact=compact))) for compact in (True, False)
+}
 BATCH = 2 * broadphase.COMPACT_MIN_BATCH  # compacted: capacity 8 of 128
 
 
+@pytest.mark.parametrize("compact", [True, False], ids=["compact", "whole"])
 @pytest.mark.parametrize("n_members", [0, 3, broadphase.compact_capacity(BATCH), BATCH // 2, BATCH])
-def test_when_any_runs_on_its_members_only_at_every_count(n_members):
+def test_when_any_runs_on_its_members_only_at_every_count(n_members, compact):
     """None, a few (gathered and scattered back), exactly the capacity, and
     more than it (the whole batch): each member scaled, every other member
-    unchanged with a False flag, in any order of members."""
+    unchanged with a False flag, in any order of members; with or without
+    the compaction."""
     rng = np.random.default_rng(n_members)
     x = rng.uniform(0.5, 1.5, (BATCH, 3))
     member = np.zeros(BATCH, bool)
     member[rng.choice(BATCH, n_members, replace=False)] = True
     x[~member, 0] *= -1.0
-    out, flag = GATED(jnp.asarray(x), jnp.full((BATCH,), 2.0))
+    out, flag = GATED[compact](jnp.asarray(x), jnp.full((BATCH,), 2.0))
     np.testing.assert_array_equal(out, np.where(member[:, None], 2.0 * x, x))
     np.testing.assert_array_equal(flag, member)
 
 
-def test_when_any_compacted_is_differentiable():
+@pytest.mark.parametrize("compact", [True, False], ids=["compact", "whole"])
+def test_when_any_compacted_is_differentiable(compact):
     x = jnp.asarray(np.where(np.arange(BATCH)[:, None] == 5, 1.0, -1.0) * np.ones((BATCH, 2)))
     c = jnp.full((BATCH,), 3.0)
-    grad = jax.vmap(jax.grad(lambda x, c: jnp.sum(_gated_double(x, c)[0])))(x, c)
+    grad = jax.vmap(jax.grad(lambda x, c: jnp.sum(_gated_double(x, c, compact)[0])))(x, c)
     np.testing.assert_array_equal(grad, np.where(np.arange(BATCH)[:, None] == 5, 3.0, 1.0) * np.ones((BATCH, 2)))
 
 

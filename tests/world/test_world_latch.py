@@ -7,8 +7,9 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
-from formation.world import default_world_params, initial_world_state, latch, step  # noqa: E402
+from formation.world import broadphase, default_world_params, initial_world_state, latch, step  # noqa: E402
 
 F64 = jnp.float64
 R = 0.175
@@ -20,6 +21,10 @@ CAPTURE = jax.jit(latch.capture, static_argnums=(2, 3, 4))
 MOMENTUM_ATOL = 1e-10
 #: The welded pair's relative pose, m and rad, after 5 s.
 RIGID_ATOL = 1e-9
+#: A table stepped in a vmapped batch against alone: XLA fuses the two
+#: programs differently, and contracts different products into fused
+#: multiply-adds (float64, about 1e-17 seen; relative and absolute).
+BATCH_RTOL = BATCH_ATOL = 1e-12
 
 
 def world(rows, grounded=()):
@@ -112,3 +117,30 @@ def test_grounded_member_holds_the_group():
     ws = CAPTURE(ws, ev[0], 0, 1, True)
     ws, _ = fly(wp, ws, 2)
     np.testing.assert_allclose(np.asarray(ws.sliders.state)[:2, 3:], 0.0, atol=1e-12)
+
+
+#: Tables in the batch: enough that ``broadphase.when_any`` would compact
+#: (the weld's gate does not: ``compact=False``, one trip over the whole batch).
+N_TABLES = 2 * broadphase.COMPACT_MIN_BATCH
+STEP_TABLES = jax.jit(jax.vmap(lambda p, s, c, k: step(p, s, c, key=k), in_axes=(None, 0, 0, 0)))
+
+
+@pytest.mark.parametrize("n_latched", [0, 5], ids=["none-latched", "some-latched"])
+def test_weld_under_a_large_vmap_matches_each_table_alone(n_latched):
+    """A batch of tables, some with a latched pair: the vmapped step welds
+    those (on the whole batch, the others unchanged) and equals stepping each
+    table alone, to rounding."""
+    wp, ws = world(ROWS)
+    _, ev = fly(wp, ws, 1)
+    welded = CAPTURE(ws, ev[0], 0, 1, True)
+    latched = np.zeros(N_TABLES, bool)
+    latched[np.random.default_rng(n_latched).choice(N_TABLES, n_latched, replace=False)] = True
+    states = jax.tree.map(lambda w, f: jnp.asarray(np.where(latched.reshape((-1,) + (1,) * np.ndim(w)), w, f)), welded, ws)
+    cmd = jnp.asarray(np.random.default_rng(1).uniform(0.0, 0.2, (N_TABLES, 3, 8)))
+    keys = jax.random.split(KEY, N_TABLES)
+    out, _ = STEP_TABLES(wp, states, cmd, keys)
+    np.testing.assert_array_equal(np.asarray(out.latch_root)[:, 0], np.where(latched, 1, -1))
+    for e in np.flatnonzero(latched).tolist() + [0, 1, N_TABLES - 1]:
+        ref, _ = STEP(wp, jax.tree.map(lambda x: x[e], states), cmd[e], key=keys[e])
+        np.testing.assert_allclose(out.sliders.state[e], ref.sliders.state, rtol=BATCH_RTOL, atol=BATCH_ATOL)
+        np.testing.assert_array_equal(out.latch_root[e], ref.latch_root)
