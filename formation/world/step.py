@@ -101,7 +101,8 @@ def step(
         new_buffer = state.delayed_valve_open
     else:
         # The valves of every substep of the step: (S, A, N), after delay and faults.
-        pattern = pwm.control_pattern(magnitude_n, th.max_thrust_n, timing)
+        command = pwm.control_command(magnitude_n, th.max_thrust_n, timing)
+        pattern = pwm.block_pattern(command, jnp.arange(s_count, dtype=jnp.int32), timing)
         if d > 0:
             # Behind the D patterns still pending from the last step.
             full = jnp.concatenate([state.delayed_valve_open, pattern], axis=0)
@@ -120,7 +121,7 @@ def step(
             # is no constant: it is NaN for a NaN x).
             stuck = (th.stuck_closed | th.stuck_open).astype(dtype)
             onsets = jnp.sum(stuck * (begun[0] != begun[-1]).astype(dtype))
-            valves = ValvePattern(is_open=is_open, periodic=onsets == 0)
+            valves = ValvePattern(is_open=is_open, periodic=onsets == 0, command=command, time_s=state.time_s)
 
     # Constant over the control step: per-firing noise, and from it the
     # full-supply wrench and thrust of each substep; the rigid body and tilt.

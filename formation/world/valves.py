@@ -8,8 +8,9 @@ Promises:
 * :func:`whole_drive`: the drive of every substep of a whole ``(S, A, N)``
   pattern, :func:`formation.slider.drive_sums` bit for bit; a
   :class:`ValvePattern` that repeats every PWM period has its first
-  period's drive summed and repeated (one branch per batch under ``vmap``:
-  the whole pattern's sums if any table's pattern does not repeat).
+  period's drive summed (from its command, valve by valve) and repeated
+  (one branch per batch under ``vmap``: the whole pattern's sums if any
+  table's pattern does not repeat).
 * :func:`block_columns`, :func:`column_drive`, :func:`column_sums`: a block
   of substeps' rows of the pattern, valve by valve, its drive and its sums,
   the same products and sums in the same order as the whole pattern's.
@@ -52,10 +53,16 @@ class ValvePattern:
             earlier (no command delay, and no stuck valve whose fault begins
             inside the step), so the drive of the first period's rows, repeated,
             is the drive of every substep (:func:`whole_drive`).
+        command: ``(A, N)`` the :func:`formation.pwm.control_command` the
+            pattern expands (:func:`whole_drive` builds the first period's
+            rows from it, :func:`block_columns`).
+        time_s: scalar, the step's start time, s (fault onsets).
     """
 
     is_open: jnp.ndarray
     periodic: jnp.ndarray
+    command: jnp.ndarray
+    time_s: jnp.ndarray
 
 
 def block_columns(params: WorldParams, valves: ValveCommand, index) -> list:
@@ -132,7 +139,12 @@ def whole_drive(valves, coef, thrust_per_open, params: WorldParams):
     if not isinstance(valves, ValvePattern):
         return slider_model.drive_sums(valves, coef, thrust_per_open)
     period = params.slider.timing.substeps_per_period
-    rows = slider_model.drive_sums(valves.is_open[:period], coef, thrust_per_open)
+    # The first period's rows from the command, valve by valve (contiguous
+    # (A,) operands; the same bits as drive_sums of the pattern's rows): from
+    # the (S, A, N) pattern each of the four sums read 8 strided columns
+    # (docs/performance.md, "The world step": 1.04x).
+    command = ValveCommand(command=valves.command, time_s=valves.time_s)
+    rows = column_drive(block_columns(params, command, jnp.arange(period, dtype=jnp.int32)), coef, thrust_per_open)
     return broadphase.batch_cond(valves.periodic, _period_drive, _pattern_drive, (valves.is_open, rows), (coef, thrust_per_open))
 
 

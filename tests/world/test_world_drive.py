@@ -15,23 +15,34 @@ from formation.world import default_world_params, valves
 def test_period_drive_is_the_pattern_drive_bit_for_bit():
     """:func:`valves.whole_drive` of a :class:`valves.ValvePattern`
     equals :func:`formation.slider.drive_sums` of its whole pattern, every
-    leaf bit for bit, when the batch's patterns repeat (the period's rows
-    repeated) and when one does not (the whole pattern's sums for all)."""
+    leaf bit for bit, when the batch's patterns repeat (the period's rows,
+    built from the command valve by valve, repeated) and when one does not
+    (the whole pattern's sums for all); with a stuck-open and a stuck-closed
+    valve whose faults began before the step."""
     params = default_world_params(4)
     timing, th = params.slider.timing, params.slider.thrusters
+    stuck_open = np.zeros((params.n_agents, params.n_thrusters), bool)
+    stuck_closed = stuck_open.copy()
+    stuck_open[1, 2], stuck_closed[2, 5] = True, True
+    th = th.replace(stuck_open=jnp.asarray(stuck_open), stuck_closed=jnp.asarray(stuck_closed), fault_start_s=jnp.zeros_like(th.fault_start_s))
+    params = params.replace(slider=params.slider.replace(thrusters=th))
     rng = np.random.default_rng(3)
     e, a, n = 6, params.n_agents, params.n_thrusters
+    time_s = jnp.float32(1.0)
     magnitude = jnp.asarray(rng.uniform(-0.1, 1.1, (e, a, n)) * np.asarray(th.max_thrust_n), jnp.float32)
-    pattern = jax.vmap(lambda m: pwm.control_pattern(m, th.max_thrust_n, timing))(magnitude)
+    command = jax.vmap(lambda m: pwm.control_command(m, th.max_thrust_n, timing))(magnitude)
+    begun = pwm.faults_begun(th.fault_start_s, time_s, timing)
+    pattern = jax.vmap(lambda m: pwm.apply_faults(pwm.control_pattern(m, th.max_thrust_n, timing), th.stuck_closed, th.stuck_open, begun))(magnitude)
+    assert bool(pattern[:, :, 1, 2].all()) and not bool(pattern[:, :, 2, 5].any())
     coef = jnp.asarray(rng.normal(0.0, 1.0, (e, a, 3, n)), jnp.float32)
     thrust = jnp.asarray(rng.uniform(0.5, 1.5, (e, a, n)), jnp.float32)
 
-    def drive(is_open, periodic, c, t):
-        return valves.whole_drive(valves.ValvePattern(is_open=is_open, periodic=periodic), c, t, params)
+    def drive(is_open, periodic, cmd, c, t):
+        return valves.whole_drive(valves.ValvePattern(is_open=is_open, periodic=periodic, command=cmd, time_s=time_s), c, t, params)
 
     expected = jax.vmap(slider_model.drive_sums)(pattern, coef, thrust)
     for periodic in (np.ones(e, bool), np.arange(e) != 2):
-        got = jax.jit(jax.vmap(drive))(pattern, jnp.asarray(periodic), coef, thrust)
+        got = jax.jit(jax.vmap(drive))(pattern, jnp.asarray(periodic), command, coef, thrust)
         for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(expected)):
             assert x.shape == y.shape
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
