@@ -179,17 +179,6 @@ def _scan(one, init, xs, chunk: int):
     return carry, jax.tree.map(lambda y: y.reshape((s,) + y.shape[2:]), ys)
 
 
-def _substeps(drive):
-    """The loop's input: each substep's unbatched index."""
-    return jnp.arange(jax.tree.leaves(drive)[0].shape[0], dtype=jnp.int32)
-
-
-def _row(drive, index):
-    """Substep ``index``'s row of the step's drive, read from the whole
-    ``(S, A)`` drive inside the loop body."""
-    return jax.tree.map(lambda d: jax.lax.dynamic_index_in_dim(d, index, 0, keepdims=False), drive)
-
-
 def _indexed(drive):
     """The loop's inputs: each substep's drive and its unbatched index (the
     flight substep's buffered stages branch on it, ``formation.buffered``)."""
@@ -199,8 +188,7 @@ def _indexed(drive):
 def _loop(one, init, valves, drive, params: WorldParams, coef, thrust_per_open):
     """The substep loop of ``one`` over a control step, and the step's
     per-valve sums (:func:`~formation.world.valves.pattern_sums`). ``valves``: the ``(S, A, N)``
-    pattern (``drive``: :func:`~formation.world.valves.whole_drive`; each substep reads its
-    row, or with ``substep_chunk`` the rows go in as :func:`_scan`'s blocks), or a
+    pattern (``drive``: :func:`~formation.world.valves.whole_drive`, then :func:`_scan`), or a
     :class:`~formation.world.valves.ValveCommand`: then each block of ``substep_chunk`` substeps
     builds its rows of the pattern and of the drive (``(chunk, A)`` rows,
     under XLA:CPU's 512-byte sequential limit at up to four sliders), runs
@@ -208,15 +196,9 @@ def _loop(one, init, valves, drive, params: WorldParams, coef, thrust_per_open):
     (nothing ``(S, ...)`` goes in or out of it but the trace)."""
     dtype, trace = coef.dtype, params.trace_substeps
     if not isinstance(valves, valves_mod.ValveCommand):
-        if params.substep_chunk:
-            # Small programs: each block's rows sliced from the loop's input.
-            carry, ys = _scan(one, init, _indexed(drive), params.substep_chunk)
-        else:
-            # Each substep reads its row of the whole drive: as the loop's
-            # input, under vmap the drive went through a transposing copy of
-            # all S rows to (S, E, A) first (5.5 % of a 4,096 x 4 world step;
-            # the strided rows give part back: 1.03x, docs/performance.md).
-            carry, ys = jax.lax.scan(lambda c, i: one(c, (_row(drive, i), i)), init, _substeps(drive))
+        # Under vmap the drive comes substep-major (formation.world.valves:
+        # the loop's turn of its input to (S, E, A) cancels the drive's).
+        carry, ys = _scan(one, init, _indexed(drive), params.substep_chunk)
         is_open = valves.is_open if isinstance(valves, valves_mod.ValvePattern) else valves
         return carry, valves_mod.pattern_sums(is_open, ys, dtype, trace)
     s, chunk = params.slider.timing.substeps_per_control, params.substep_chunk

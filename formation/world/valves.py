@@ -10,7 +10,8 @@ Promises:
   :class:`ValvePattern` that repeats every PWM period has its first
   period's drive summed (from its command, valve by valve) and repeated
   (one branch per batch under ``vmap``: the whole pattern's sums if any
-  table's pattern does not repeat).
+  table's pattern does not repeat); under ``vmap`` the batch's drive is
+  computed substep-major, so that the substep loop reads contiguous rows.
 * :func:`block_columns`, :func:`column_drive`, :func:`column_sums`: a block
   of substeps' rows of the pattern, valve by valve, its drive and its sums,
   the same products and sums in the same order as the whole pattern's.
@@ -137,7 +138,7 @@ def whole_drive(valves, coef, thrust_per_open, params: WorldParams):
     if isinstance(valves, ValveCommand):
         return None
     if not isinstance(valves, ValvePattern):
-        return slider_model.drive_sums(valves, coef, thrust_per_open)
+        return _drive(valves, None, None, coef, thrust_per_open)
     period = params.slider.timing.substeps_per_period
     # The first period's rows from the command, valve by valve (contiguous
     # (A,) operands; the same bits as drive_sums of the pattern's rows): from
@@ -145,7 +146,63 @@ def whole_drive(valves, coef, thrust_per_open, params: WorldParams):
     # (docs/performance.md, "The world step": 1.04x).
     command = ValveCommand(command=valves.command, time_s=valves.time_s)
     rows = column_drive(block_columns(params, command, jnp.arange(period, dtype=jnp.int32)), coef, thrust_per_open)
-    return broadphase.batch_cond(valves.periodic, _period_drive, _pattern_drive, (valves.is_open, rows), (coef, thrust_per_open))
+    return _drive(valves.is_open, valves.periodic, rows, coef, thrust_per_open)
+
+
+def _plain_drive(is_open, periodic, rows, coef, thrust_per_open):
+    """:func:`whole_drive`'s drive: the pattern's sums (``periodic`` None),
+    or the repeated period's rows where the batch's patterns repeat."""
+    if periodic is None:
+        return slider_model.drive_sums(is_open, coef, thrust_per_open)
+    return broadphase.batch_cond(periodic, _period_drive, _pattern_drive, (is_open, rows), (coef, thrust_per_open))
+
+
+@jax.custom_jvp
+def _drive(is_open, periodic, rows, coef, thrust_per_open):
+    """:func:`_plain_drive`, laid out substep-major under ``vmap``: the
+    batch's ``(E, S, A)`` drive is computed as ``(S, E, A)`` arrays (the
+    period's rows turned once, ``(P, E, A)``, then repeated; or the sums of
+    the turned pattern) and handed out turned back, so that the substep
+    loop's own turn of its input to ``(S, E, A)`` cancels it and each
+    substep reads a contiguous row. Summed in the ``(E, S, A)`` layout, the
+    drive went through four transposing copies of all ``S`` rows a step (5.5
+    % of a 4,096 x 4 world step; ``docs/performance.md``). The same values,
+    bit for bit (the same products and sums); derivatives are the plain
+    call's."""
+
+    @jax.custom_batching.custom_vmap
+    def drive(is_open, periodic, rows, coef, thrust_per_open):
+        return _plain_drive(is_open, periodic, rows, coef, thrust_per_open)
+
+    @drive.def_vmap
+    def _rule(axis_size, in_batched, is_open, periodic, rows, coef, thrust_per_open):
+        args = (is_open, periodic, rows, coef, thrust_per_open)
+        is_open, periodic, rows, coef, thrust_per_open = jax.tree.map(
+            lambda v, b: v if b else jnp.broadcast_to(v, (axis_size, *jnp.shape(v))), args, tuple(in_batched)
+        )
+
+        def pattern(is_open, rows, coef, thrust_per_open):
+            return slider_model.drive_sums(jnp.swapaxes(is_open, 0, 1), coef, thrust_per_open)
+
+        def period(is_open, rows, coef, thrust_per_open):
+            repeats = is_open.shape[1] // jax.tree.leaves(rows)[0].shape[1]
+            return jax.tree.map(lambda r: jnp.concatenate([jnp.swapaxes(r, 0, 1)] * repeats, axis=0), rows)
+
+        operands = (is_open, rows, coef, thrust_per_open)
+        if periodic is None:
+            out = pattern(*operands)
+        else:
+            # One branch for the batch, as broadphase.batch_cond.
+            out = jax.lax.cond(jnp.all(periodic), period, pattern, *operands)
+        out = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), out)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return drive(is_open, periodic, rows, coef, thrust_per_open)
+
+
+@_drive.defjvp
+def _drive_jvp(primals, tangents):
+    return jax.jvp(_plain_drive, primals, tangents)
 
 
 def pattern_sums(is_open, ys, dtype, trace: bool):

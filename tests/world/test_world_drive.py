@@ -17,8 +17,8 @@ def test_period_drive_is_the_pattern_drive_bit_for_bit():
     equals :func:`formation.slider.drive_sums` of its whole pattern, every
     leaf bit for bit, when the batch's patterns repeat (the period's rows,
     built from the command valve by valve, repeated) and when one does not
-    (the whole pattern's sums for all); with a stuck-open and a stuck-closed
-    valve whose faults began before the step."""
+    (the whole pattern's sums for all), and for a plain pattern; with a
+    stuck-open and a stuck-closed valve whose faults began before the step."""
     params = default_world_params(4)
     timing, th = params.slider.timing, params.slider.thrusters
     stuck_open = np.zeros((params.n_agents, params.n_thrusters), bool)
@@ -41,6 +41,11 @@ def test_period_drive_is_the_pattern_drive_bit_for_bit():
         return valves.whole_drive(valves.ValvePattern(is_open=is_open, periodic=periodic, command=cmd, time_s=time_s), c, t, params)
 
     expected = jax.vmap(slider_model.drive_sums)(pattern, coef, thrust)
+    # A plain pattern (a command delay's): its sums, laid out substep-major
+    # under vmap, the same bits.
+    plain = jax.jit(jax.vmap(lambda p, c, t: valves.whole_drive(p, c, t, params)))(pattern, coef, thrust)
+    for x, y in zip(jax.tree.leaves(plain), jax.tree.leaves(expected)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     for periodic in (np.ones(e, bool), np.arange(e) != 2):
         got = jax.jit(jax.vmap(drive))(pattern, jnp.asarray(periodic), command, coef, thrust)
         for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(expected)):
