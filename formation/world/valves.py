@@ -20,6 +20,8 @@ Promises:
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -151,10 +153,14 @@ def whole_drive(valves, coef, thrust_per_open, params: WorldParams):
 
 def _plain_drive(is_open, periodic, rows, coef, thrust_per_open):
     """:func:`whole_drive`'s drive: the pattern's sums (``periodic`` None),
-    or the repeated period's rows where the batch's patterns repeat."""
+    or the repeated period's rows where the batch's patterns repeat. The
+    batch's branch is the pattern's sums if any table's pattern does not
+    repeat (``broadphase.batch_cond`` runs its first branch for the batch
+    when any member's predicate holds, so that branch must be right for
+    every member: the sums are, the period's rows are not)."""
     if periodic is None:
         return slider_model.drive_sums(is_open, coef, thrust_per_open)
-    return broadphase.batch_cond(periodic, _period_drive, _pattern_drive, (is_open, rows), (coef, thrust_per_open))
+    return broadphase.batch_cond(~periodic, _pattern_drive, _period_drive, (is_open, rows), (coef, thrust_per_open))
 
 
 @jax.custom_jvp
@@ -181,20 +187,23 @@ def _drive(is_open, periodic, rows, coef, thrust_per_open):
             lambda v, b: v if b else jnp.broadcast_to(v, (axis_size, *jnp.shape(v))), args, tuple(in_batched)
         )
 
-        def pattern(is_open, rows, coef, thrust_per_open):
-            return slider_model.drive_sums(jnp.swapaxes(is_open, 0, 1), coef, thrust_per_open)
+        # The plain branches on the turned operands, (S, E, ...) and (P, E, A);
+        # the pattern is turned inside its branch, which alone reads it.
+        turn = functools.partial(jax.tree.map, lambda x: jnp.swapaxes(x, 0, 1))
 
-        def period(is_open, rows, coef, thrust_per_open):
-            repeats = is_open.shape[1] // jax.tree.leaves(rows)[0].shape[1]
-            return jax.tree.map(lambda r: jnp.concatenate([jnp.swapaxes(r, 0, 1)] * repeats, axis=0), rows)
+        def pattern(operand, consts):
+            return _pattern_drive((turn(operand[0]), None), consts)
 
-        operands = (is_open, rows, coef, thrust_per_open)
+        def period(operand, consts):
+            return _period_drive(turn(operand), consts)
+
+        operand, consts = (is_open, rows), (coef, thrust_per_open)
         if periodic is None:
-            out = pattern(*operands)
+            out = pattern(operand, consts)
         else:
-            # One branch for the batch, as broadphase.batch_cond.
-            out = jax.lax.cond(jnp.all(periodic), period, pattern, *operands)
-        out = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), out)
+            # One branch for the batch, as _plain_drive's batch_cond.
+            out = jax.lax.cond(jnp.all(periodic), period, pattern, operand, consts)
+        out = turn(out)
         return out, jax.tree.map(lambda _: True, out)
 
     return drive(is_open, periodic, rows, coef, thrust_per_open)

@@ -46,8 +46,21 @@ def test_period_drive_is_the_pattern_drive_bit_for_bit():
     plain = jax.jit(jax.vmap(lambda p, c, t: valves.whole_drive(p, c, t, params)))(pattern, coef, thrust)
     for x, y in zip(jax.tree.leaves(plain), jax.tree.leaves(expected)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    for periodic in (np.ones(e, bool), np.arange(e) != 2):
-        got = jax.jit(jax.vmap(drive))(pattern, jnp.asarray(periodic), command, coef, thrust)
-        for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(expected)):
-            assert x.shape == y.shape
-            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    # Table 2 with a fault that begins inside the step (a valve stuck open
+    # from substep 23 on): its pattern does not repeat, so the batch takes
+    # the whole pattern's sums, for every table.
+    shut = np.argwhere(~np.asarray(pattern[2, 23:]).all(axis=0))[0]  # a valve shut at some point after
+    faulted = pattern.at[2, 23:, shut[0], shut[1]].set(True)
+    cases = [(pattern, np.ones(e, bool)), (faulted, np.arange(e) != 2)]
+    for is_open, periodic in cases:
+        want = jax.vmap(slider_model.drive_sums)(is_open, coef, thrust)
+        got = jax.jit(jax.vmap(drive))(is_open, jnp.asarray(periodic), command, coef, thrust)
+        # Derivatives go through the plain call: its values under vmap too.
+        tangent = jax.tree.map(jnp.zeros_like, coef)
+        primal, _ = jax.jit(jax.vmap(lambda *a: jax.jvp(lambda c: drive(*a[:3], c, a[4]), (a[3],), (a[5],))))(
+            is_open, jnp.asarray(periodic), command, coef, thrust, tangent
+        )
+        for x, y, z in zip(jax.tree.leaves(got), jax.tree.leaves(primal), jax.tree.leaves(want)):
+            assert x.shape == z.shape
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(z))
+            np.testing.assert_array_equal(np.asarray(y), np.asarray(z))
