@@ -204,28 +204,31 @@ def _gathered_then_whole(fn, axes, axis_size, cap, count, member, state, consts,
     sub = jax.lax.cond(few, rows, lambda s, c: jax.tree.map(lambda e: zeros(e, cap), shapes), state, consts)
     where = jnp.where(few, member, axis_size)
     out = jax.tree.map(lambda f, part: f.at[where].set(part, mode="drop"), (full, extra), sub)
-    every = (jax.tree.map(lambda _: 0, state_batched), axes[1])
-
-    def once(t):
-        _, (s, _) = t
-        return jnp.zeros((), bool), jax.vmap(fn, in_axes=every, axis_size=axis_size)(s, consts)
-
-    return jax.lax.while_loop(lambda t: t[0], once, (count > cap, out))[1]
+    return _whole_if(fn, axes, axis_size, count > cap, out, consts, state_batched)
 
 
-def _whole_once(fn, axes, axis_size, run, state, consts, state_batched):
-    """``fn`` vmapped over the whole batch if ``run``, else the state and
-    zeros, as a loop of at most one trip (:func:`when_any`, ``compact=False``)."""
-    full = jax.tree.map(lambda v, b: _batched(v, b, axis_size), state, state_batched)
+def _whole_if(fn, axes, axis_size, run, out, consts, state_batched):
+    """``out`` (the batched ``(state, extra)``), or ``fn`` vmapped over the
+    whole batch of its state if ``run``: a loop of at most one trip, which
+    updates its carry in place."""
     every = (jax.tree.map(lambda _: 0, state_batched), axes[1])
     whole = jax.vmap(fn, in_axes=every, axis_size=axis_size)
-    extra = jax.tree.map(lambda e: jnp.zeros(e.shape, e.dtype), jax.eval_shape(whole, full, consts)[1])
 
     def once(t):
         _, (s, _) = t
         return jnp.zeros((), bool), whole(s, consts)
 
-    return jax.lax.while_loop(lambda t: t[0], once, (run, (full, extra)))[1]
+    return jax.lax.while_loop(lambda t: t[0], once, (run, out))[1]
+
+
+def _whole_once(fn, axes, axis_size, run, state, consts, state_batched):
+    """``fn`` vmapped over the whole batch if ``run``, else the state and
+    zeros (:func:`when_any`, ``compact=False``)."""
+    full = jax.tree.map(lambda v, b: _batched(v, b, axis_size), state, state_batched)
+    every = (jax.tree.map(lambda _: 0, state_batched), axes[1])
+    shapes = jax.eval_shape(jax.vmap(fn, in_axes=every, axis_size=axis_size), full, consts)[1]
+    extra = jax.tree.map(lambda e: jnp.zeros(e.shape, e.dtype), shapes)
+    return _whole_if(fn, axes, axis_size, run, (full, extra), consts, state_batched)
 
 
 @_when_any.defjvp
