@@ -122,16 +122,28 @@ def _skip(fn, state, consts):
 #: Smallest batch whose gated work runs on the members that need it only
 #: (:func:`when_any`); below it the gather and scatter cost more than they save.
 COMPACT_MIN_BATCH = 64
-#: Members gathered at most, as a fraction of the batch (:func:`when_any`).
-#: DESIGN: at the bench's crowded 4 x 4 m tables of 4 a pair is within reach
-#: in about 1 % of the tables in a substep; 1/16 leaves room for bursts.
-COMPACT_FRACTION = 1.0 / 16.0
+#: Members gathered at most, as a fraction of the batch (:func:`when_any`),
+#: and at least :data:`COMPACT_MIN_MEMBERS`. DESIGN: the gathered work is
+#: done for every slot, used or not, so the capacity is its cost; above it
+#: the whole batch runs. Counted on the bench's crowded 4 x 4 m tables of 4
+#: (4,096 tables, steps 3-16): 4-33 tables a substep have a pair within
+#: reach or touching, 16-20 on average (0.5 %, at most 0.8 %). At 1/16 the
+#: 256 gathered tables' contact work was about 60 % of the gate's; measured in
+#: one process, alternated, pinned to one core (``docs/performance.md``,
+#: "Tenth round"): 1/64 ran the 4,096 x 4 rollout 1.06-1.07x, and 1.08x in
+#: two pieces of 2,048 (a capacity of 32), 1/128 no faster (bursts above
+#: 32 then run the whole batch); at 256 tables a capacity of 4 ran 0.975x
+#: (bursts), 8 1.015x.
+COMPACT_FRACTION = 1.0 / 64.0
+COMPACT_MIN_MEMBERS = 8
 
 
 def compact_capacity(batch: int) -> int:
     """How many members :func:`when_any` gathers at most, in a batch of
     ``batch`` (0: it does not compact)."""
-    return 0 if batch < COMPACT_MIN_BATCH else max(1, int(batch * COMPACT_FRACTION))
+    if batch < COMPACT_MIN_BATCH:
+        return 0
+    return max(COMPACT_MIN_MEMBERS, int(batch * COMPACT_FRACTION))
 
 
 def _when_any_plain(fn, pred, state, consts):
