@@ -24,7 +24,8 @@ control steps in ``lax.scan``, compile excluded (one warm-up call), best of
 * VMAS ``navigation`` (agent-steps/s, one physics step each) if ``vmas`` is
   importable: the fastest of one environment of all the envs and ``k`` of
   ``envs / k`` stepped at once from ``k`` threads, each with torch's default
-  intra-op threads and with one.
+  intra-op threads and with one; for tables of up to ``VMAS_MAX_AGENTS``
+  (``-`` above: navigation's reset does not place 32 agents).
 
 The kernels are timed whole and in pieces, the faster counting; every
 variant of a row is timed alternately.
@@ -151,6 +152,14 @@ def kernel_rate(kernel, n, n_steps, repeats, shape: tuple[int, ...] | None = Non
         z, w = (tuple(v.reshape(shape) for v in group) for group in (z, w))
     fn = jax.jit(lambda z, w: kernel(z, w, n_steps))
     return n * n_steps * SUBSTEPS / min(best_times([fn, in_pieces(fn, pieces)], z, w, repeats=repeats))
+
+
+#: Most agents per table VMAS ``navigation`` is run with. Measured here
+#: (vmas 1.5.2, 4 environments): 16 agents reset at once, 24 in 2.7 s, and 32
+#: not within 60 s (its reset draws the agents' and goals' positions again
+#: until they are far enough apart), so the default grid's 1,024 x 32 row
+#: never finished with VMAS beside it. The issue's comparison is at 4.
+VMAS_MAX_AGENTS = 16
 
 
 def vmas_rate(n_envs: int, n_agents: int, n_steps: int, repeats: int = 1, pieces: int | None = None) -> tuple[float, str]:
@@ -350,7 +359,8 @@ def main() -> None:
         import torch
 
         print(f"# VMAS: torch {torch.__version__}, {torch.get_num_threads()} intra-op threads by default; the fastest of one env and k envs")
-        print("# of envs/k stepped at once from k threads, each with torch's default threads and with 1 ('k/tT' says which ran)")
+        print("# of envs/k stepped at once from k threads, each with torch's default threads and with 1 ('k/tT' says which ran);")
+        print(f"# '-' above {VMAS_MAX_AGENTS} agents per table (VMAS navigation's reset does not place 32)")
         head += " VMAS agent-steps/s | VMAS k/threads | world / VMAS |"
         sep += "---:|---:|---:|"
     print(head)
@@ -364,9 +374,11 @@ def main() -> None:
         kb_ea = kernel_rate(kernel_b, e * a, steps, args.repeats, shape=(e, a), pieces=pieces)
         row = (f"| {e} x {a} | {k} | {w:.3g} | {w_one:.3g} | {ka:.3g} | {kb:.3g} | {kb_ea:.3g} "
                f"| {w / ka:.2f} | {w / kb_ea:.3f} | **{w / kb:.3f}** |")
-        if have_vmas:
+        if have_vmas and a <= VMAS_MAX_AGENTS:
             v, v_way = vmas_rate(e, a, 20, args.repeats, pieces=pieces)
             row += f" {v:.3g} | {v_way} | {w / v:.1f}x |"
+        elif have_vmas:
+            row += " - | - | - |"
         print(row, flush=True)
     if args.scaling:
         scaling_table(args.steps or 4, args.repeats)
