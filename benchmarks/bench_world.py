@@ -27,8 +27,12 @@ control steps in ``lax.scan``, compile excluded (one warm-up call), best of
   intra-op threads and with one; for tables of up to ``VMAS_MAX_AGENTS``
   (``-`` above: navigation's reset does not place 32 agents).
 
-The kernels are timed whole and in pieces, the faster counting; every
-variant of a row is timed alternately.
+The kernels are timed whole and in pieces, the faster counting. Every
+timed call of a row (the world's two, the kernels' six) is timed in one
+alternation, each once per repeat, so that the ratios compare the same
+stretches of the machine (this VM's rates move 1.5x between stretches; timed
+one after the other, the world and the ceiling could each catch a
+different one).
 
 The headline is ``world / ceiling`` in agent-substeps/s. ``--scaling`` adds a
 table of agents per table (4, 32, 256; tables grown to keep the density),
@@ -82,31 +86,29 @@ def table_states(n_envs: int, n_agents: int, rng: np.random.Generator, size_m: f
     return s
 
 
-def best_time(fn, *args, repeats: int) -> float:
-    return best_times([fn], *args, repeats=repeats)[0]
-
-
-def best_times(fns, *args, repeats: int) -> list[float]:
-    """Best wall-clock time of each of ``fns`` on ``args``, timed alternately
-    (one warm-up call each first: compile excluded)."""
-    for fn in fns:
+def best_times_of(calls, repeats: int) -> list[float]:
+    """Best wall-clock time of each ``(fn, args)`` of ``calls``, all timed
+    alternately, one call of each per repeat (one warm-up call each first:
+    compile excluded): every call sees the same stretches of the machine."""
+    for fn, args in calls:
         jax.block_until_ready(fn(*args))
-    best = [float("inf")] * len(fns)
+    best = [float("inf")] * len(calls)
     for _ in range(repeats):
-        for i, fn in enumerate(fns):
+        for i, (fn, args) in enumerate(calls):
             t0 = time.perf_counter()
             jax.block_until_ready(fn(*args))
             best[i] = min(best[i], time.perf_counter() - t0)
     return best
 
 
-def world_rate(n_envs, n_agents, n_steps, repeats, *, size_m=4.0, touching=False, pieces=None) -> tuple[float, float]:
-    """Agent-substeps/s of the world: the rollout flown by
+def world_calls(n_envs, n_agents, n_steps, *, size_m=4.0, touching=False, pieces=None) -> list:
+    """The world's two timed calls, ``(fn, args)``: the rollout flown by
     ``formation.world.in_pieces`` (``pieces`` from as many threads, default
     the usable CPUs; what a user of the batched world calls), and the same
     rollout called whole (one program). Each table's keys are its own (split
     per control step inside the rollout), so the two give the same values
-    (to float32 rounding, ``formation.world.pieces``)."""
+    (to float32 rounding, ``formation.world.pieces``). Each runs ``n_envs x
+    n_agents x n_steps x SUBSTEPS`` agent-substeps."""
     params = default_world_params(n_agents, size_m=(size_m, size_m))
     rng = np.random.default_rng(0)
     states = jnp.asarray(table_states(n_envs, n_agents, rng, size_m, touching), jnp.float32)
@@ -127,9 +129,7 @@ def world_rate(n_envs, n_agents, n_steps, repeats, *, size_m=4.0, touching=False
         return jax.lax.scan(body, (state, keys), None, length=n_steps)[0][0]
 
     keys = jax.random.split(jax.random.key(0), n_envs)
-    t_pieces, t_one = best_times([in_pieces(rollout, pieces), rollout], state, command, keys, repeats=repeats)
-    n = n_envs * n_agents * n_steps * SUBSTEPS
-    return n / t_pieces, n / t_one
+    return [(in_pieces(rollout, pieces), (state, command, keys)), (rollout, (state, command, keys))]
 
 
 def _kernel_inputs(n, rng):
@@ -142,16 +142,17 @@ def _kernel_inputs(n, rng):
     return z, tuple(jnp.asarray(w[:, i], jnp.float32) for i in range(3))
 
 
-def kernel_rate(kernel, n, n_steps, repeats, shape: tuple[int, ...] | None = None, pieces=None) -> float:
-    """Agent-substeps/s of a bare kernel over ``n`` sliders, its arrays of
-    ``shape`` (default flat ``(n,)``; the world's ``(envs, agents)`` runs at
-    half speed at 4 agents: a minor dimension of 4 fills half an AVX2 register):
-    the faster of the kernel called whole and flown in pieces as the world."""
+def kernel_calls(kernel, n, n_steps, shape=None, pieces=None) -> list:
+    """A bare kernel's two timed calls, ``(fn, args)``, over ``n`` sliders,
+    its arrays of ``shape`` (default flat ``(n,)``; the world's ``(envs,
+    agents)`` runs at half speed at 4 agents: a minor dimension of 4 fills
+    half an AVX2 register): whole, and flown in pieces as the world. Each
+    runs ``n x n_steps x SUBSTEPS`` agent-substeps."""
     z, w = _kernel_inputs(n, np.random.default_rng(1))
     if shape is not None:
         z, w = (tuple(v.reshape(shape) for v in group) for group in (z, w))
     fn = jax.jit(lambda z, w: kernel(z, w, n_steps))
-    return n * n_steps * SUBSTEPS / min(best_times([fn, in_pieces(fn, pieces)], z, w, repeats=repeats))
+    return [(fn, (z, w)), (in_pieces(fn, pieces), (z, w))]
 
 
 #: Most agents per table VMAS ``navigation`` is run with. Measured here
@@ -367,11 +368,16 @@ def main() -> None:
     print(sep, flush=True)
     for e, a in grid:
         steps = _steps(e * a, args.steps)
-        w_pieces, w_one = world_rate(e, a, steps, args.repeats, pieces=pieces)
+        # The world and the kernels timed in one alternation (each call once
+        # per repeat): the ratios compare the same stretches of the machine.
+        calls = world_calls(e, a, steps, pieces=pieces)
+        for kernel, shape in ((kernel_a, None), (kernel_b, None), (kernel_b, (e, a))):
+            calls += kernel_calls(kernel, e * a, steps, shape, pieces)
+        n = e * a * steps * SUBSTEPS
+        t = best_times_of(calls, args.repeats)
+        w_pieces, w_one = n / t[0], n / t[1]
+        ka, kb, kb_ea = (n / min(t[i], t[i + 1]) for i in (2, 4, 6))
         w, k = (w_pieces, split_count(e, pieces)) if w_pieces > w_one else (w_one, 1)
-        ka = kernel_rate(kernel_a, e * a, steps, args.repeats, pieces=pieces)
-        kb = kernel_rate(kernel_b, e * a, steps, args.repeats, pieces=pieces)
-        kb_ea = kernel_rate(kernel_b, e * a, steps, args.repeats, shape=(e, a), pieces=pieces)
         row = (f"| {e} x {a} | {k} | {w:.3g} | {w_one:.3g} | {ka:.3g} | {kb:.3g} | {kb_ea:.3g} "
                f"| {w / ka:.2f} | {w / kb_ea:.3f} | **{w / kb:.3f}** |")
         if have_vmas and a <= VMAS_MAX_AGENTS:
