@@ -13,6 +13,9 @@ Promises:
   False (the contact impulses when no pair is within reach); under a large
   ``vmap`` it runs on the members that need it only, or (``compact=False``,
   the docking weld's gate) on the whole batch when any member does.
+* :func:`with_batch_axis`: a ``custom_vmap`` rule's operands with the batch
+  axis in front (the unbatched ones broadcast), as these rules and
+  :mod:`formation.world.valves`' drive take them.
 * :func:`gate` and :func:`contact_branch` are a substep's contact gate and
   contact work (touches, events, impulses): all pairs as ``(A, A)`` arrays
   below ``BROAD_MIN_AGENTS`` discs, from it on the cells broad phase
@@ -57,9 +60,11 @@ def _cond(true_fn, false_fn, pred, state, consts):
     return jax.lax.cond(pred, true_fn, false_fn, state, consts)
 
 
-def _batched(v, is_batched: bool, axis_size: int):
-    """``v`` with the batch axis in front: as it is if batched, else broadcast."""
-    return v if is_batched else jnp.broadcast_to(v, (axis_size, *jnp.shape(v)))
+def with_batch_axis(tree, is_batched, axis_size: int):
+    """Every leaf of ``tree`` with the batch axis in front, for a
+    ``custom_vmap`` rule: as it is where ``is_batched`` (the rule's matching
+    tree of bools) says so, else broadcast to ``axis_size`` rows."""
+    return jax.tree.map(lambda v, b: v if b else jnp.broadcast_to(v, (axis_size, *jnp.shape(v))), tree, is_batched)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
@@ -77,7 +82,7 @@ def _batch_cond(true_fn, false_fn, pred, state, consts):
         # then batches its body once, not again for each carry that turns
         # batched (the trace of a batched world step: DESIGN, a cost of the
         # sweep's warm start).
-        state = jax.tree.map(lambda v, b: _batched(v, b, axis_size), state, state_batched)
+        state = with_batch_axis(state, state_batched, axis_size)
         axes = (jax.tree.map(lambda _: 0, state_batched), jax.tree.map(lambda b: 0 if b else None, consts_batched))
         run = jnp.any(pred) if pred_batched else pred
         branches = [jax.vmap(fn, in_axes=axes, axis_size=axis_size) for fn in (true_fn, false_fn)]
@@ -175,7 +180,7 @@ def _when_any(fn, compact, pred, state, consts):
         def skipped(s, c):
             # Every output batched: the unbatched parts of the state broadcast.
             kept, extra = skip(s, c)
-            return jax.tree.map(lambda v, b: _batched(v, b, axis_size), kept, state_batched), extra
+            return with_batch_axis(kept, state_batched, axis_size), extra
 
         index = (jnp.any(pred) if pred_batched else pred).astype(jnp.int32)
         out = jax.lax.switch(index, [skipped, whole], state, consts)
@@ -196,7 +201,7 @@ def _gathered_then_whole(fn, axes, axis_size, cap, count, member, state, consts,
     (``docs/performance.md``, "The world step"). The same results as
     gathering inside the branch: the same ``fn`` on the same rows."""
     _, state_batched, consts_batched = in_batched
-    full = jax.tree.map(lambda v, b: _batched(v, b, axis_size), state, state_batched)
+    full = with_batch_axis(state, state_batched, axis_size)
     few = (count > 0) & (count <= cap)
     safe = jnp.minimum(member, axis_size - 1)
 
@@ -236,7 +241,7 @@ def _whole_if(fn, axes, axis_size, run, out, consts, state_batched):
 def _whole_once(fn, axes, axis_size, run, state, consts, state_batched):
     """``fn`` vmapped over the whole batch if ``run``, else the state and
     zeros (:func:`when_any`, ``compact=False``)."""
-    full = jax.tree.map(lambda v, b: _batched(v, b, axis_size), state, state_batched)
+    full = with_batch_axis(state, state_batched, axis_size)
     every = (jax.tree.map(lambda _: 0, state_batched), axes[1])
     shapes = jax.eval_shape(jax.vmap(fn, in_axes=every, axis_size=axis_size), full, consts)[1]
     extra = jax.tree.map(lambda e: jnp.zeros(e.shape, e.dtype), shapes)

@@ -183,9 +183,7 @@ def _drive(is_open, periodic, rows, coef, thrust_per_open):
     @drive.def_vmap
     def _rule(axis_size, in_batched, is_open, periodic, rows, coef, thrust_per_open):
         args = (is_open, periodic, rows, coef, thrust_per_open)
-        is_open, periodic, rows, coef, thrust_per_open = jax.tree.map(
-            lambda v, b: v if b else jnp.broadcast_to(v, (axis_size, *jnp.shape(v))), args, tuple(in_batched)
-        )
+        is_open, periodic, rows, coef, thrust_per_open = broadphase.with_batch_axis(args, tuple(in_batched), axis_size)
 
         # The plain branches on the turned operands, (S, E, ...) and (P, E, A);
         # the pattern is turned inside its branch, which alone reads it.
