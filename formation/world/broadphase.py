@@ -224,12 +224,17 @@ def _gathered_then_whole(fn, axes, axis_size, cap, count, member, state, consts,
     return _whole_if(fn, axes, axis_size, count > cap, out, consts, state_batched)
 
 
+def _whole(fn, axes, axis_size, state_batched):
+    """``fn`` vmapped over the whole batch of its state (every leaf batched,
+    :func:`with_batch_axis`), its constants as ``axes`` has them."""
+    return jax.vmap(fn, in_axes=(jax.tree.map(lambda _: 0, state_batched), axes[1]), axis_size=axis_size)
+
+
 def _whole_if(fn, axes, axis_size, run, out, consts, state_batched):
     """``out`` (the batched ``(state, extra)``), or ``fn`` vmapped over the
     whole batch of its state if ``run``: a loop of at most one trip, which
     updates its carry in place."""
-    every = (jax.tree.map(lambda _: 0, state_batched), axes[1])
-    whole = jax.vmap(fn, in_axes=every, axis_size=axis_size)
+    whole = _whole(fn, axes, axis_size, state_batched)
 
     def once(t):
         _, (s, _) = t
@@ -242,8 +247,7 @@ def _whole_once(fn, axes, axis_size, run, state, consts, state_batched):
     """``fn`` vmapped over the whole batch if ``run``, else the state and
     zeros (:func:`when_any`, ``compact=False``)."""
     full = with_batch_axis(state, state_batched, axis_size)
-    every = (jax.tree.map(lambda _: 0, state_batched), axes[1])
-    shapes = jax.eval_shape(jax.vmap(fn, in_axes=every, axis_size=axis_size), full, consts)[1]
+    shapes = jax.eval_shape(_whole(fn, axes, axis_size, state_batched), full, consts)[1]
     extra = jax.tree.map(lambda e: jnp.zeros(e.shape, e.dtype), shapes)
     return _whole_if(fn, axes, axis_size, run, (full, extra), consts, state_batched)
 
