@@ -217,7 +217,7 @@ def _air(dt_s, index, state, air, thrust_full_n):
 
 
 def flight_substep(
-    params: SliderParams, body: Body, carry: FlightCarry, drive: Drive, active=None, index=None
+    params: SliderParams, body: Body, carry: FlightCarry, drive: Drive, active=None, index=None, hold: bool = True
 ) -> tuple[FlightCarry, jnp.ndarray, jnp.ndarray]:
     """One substep of the sliders' own physics (no contacts, no edges).
 
@@ -233,6 +233,9 @@ def flight_substep(
             under a large ``vmap`` the air step and RK4 then run into
             buffers of their own (:func:`formation.buffered.buffered`:
             the same values to float32 rounding, 1.25-1.3x at 4,096 x 4).
+        hold: False leaves out the select that holds a grounded slider at
+            rest: for a caller that knows no slider is grounded during its
+            loop (``formation.world.plain``), where it is the identity.
 
     Returns:
         ``(carry, supply, used_kg)``: the state after the substep, the thrust
@@ -253,9 +256,10 @@ def flight_substep(
     theta, theta_lo = dynamics.compensated_add(k.theta, k.theta_lo, dth)
     moved = Kinematics(x=x, y=y, theta=theta, x_lo=x_lo, y_lo=y_lo, theta_lo=theta_lo, vx=vx, vy=vy, r=r, cos=c, sin=s)
     # A grounded slider rests on the table: friction stops it (docs/model.md).
-    zero = jnp.zeros_like(k.vx)
-    rest = k.replace(vx=zero, vy=zero, r=zero)
-    kin = _select(carry.grounded, rest, moved)
+    kin = moved
+    if hold:
+        zero = jnp.zeros_like(k.vx)
+        kin = _select(carry.grounded, k.replace(vx=zero, vy=zero, r=zero), moved)
     grounded = carry.grounded | ~air_step.lifted
     used = air_step.used_kg
     if active is not None:

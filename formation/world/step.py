@@ -32,6 +32,8 @@ Promises:
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import PRNGKeyArray
@@ -46,8 +48,29 @@ from formation.world import broadphase, latch, substeps
 from formation.world.contact import separation_m
 from formation.world.freeflight import force_bound_n, free_flight, pattern_force_bound_n
 from formation.world.params import WorldParams, check_agent_axis, tilt_accel_m_s2
+from formation.world.plain import plain_or_masked
 from formation.world.state import StepEvents, SubstepTrace, WorldState
 from formation.world.valves import ValveCommand, ValvePattern
+
+
+def _loops(operand, consts, plain: bool = False):
+    """The full substep loop if the step needs it, else the free one."""
+    needs, operand = operand
+    full = functools.partial(substeps.full_substeps, plain=plain)
+    free = functools.partial(substeps.free_substeps, plain=plain)
+    return broadphase.batch_cond(needs, full, free, operand, consts)
+
+
+_loops_plain = functools.partial(_loops, plain=True)
+
+
+def _needs_masks(operand, consts, out) -> jnp.ndarray:
+    """Whether a slider grounded or was lost during the step, in an
+    environment in use: then the plain loop's result is not the model's."""
+    carry, _ = out
+    bad = jnp.any(carry.flight.grounded | carry.lost)
+    in_use = consts[-1]
+    return bad if in_use is None else bad & in_use
 
 
 def step(
@@ -177,7 +200,13 @@ def step(
     needs = ~free_flight(params, state, force_n, body)
     if in_use is not None:
         needs = needs & in_use
-    carry, ys = broadphase.batch_cond(needs, substeps.full_substeps, substeps.free_substeps, (init, valves), consts)
+    # Large batches with no slider grounded or lost at the step's start fly
+    # the loop without the grounding and freezing selects, and again with
+    # them if one grounded or was lost during the step (formation.world.plain:
+    # the same bits either way).
+    held = jnp.any(sliders.grounded | state.lost)
+    ok = ~held if in_use is None else ~held | ~in_use
+    carry, ys = plain_or_masked(ok, _needs_masks, _loops_plain, _loops, (needs, (init, valves)), consts, n_sliders=a)
     new6, residual = slider_model.state_of(carry.flight.kin)
     # Sliders lost before this step keep their state bit for bit.
     was_lost = state.lost[:, None]

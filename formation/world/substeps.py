@@ -13,6 +13,9 @@ Promises:
   that :func:`formation.world.freeflight.free_flight` clears (bit for bit
   the full loop's result there); below ``SWEEP_MIN_AGENTS`` it records each
   pair's closest approach as the full loop's contact gate does.
+* Both take ``plain`` (static): the loop without the grounding and freezing
+  selects, for a step without grounded or lost sliders
+  (:func:`formation.world.plain.plain_or_masked`).
 * Both return, beside the carry, the step's per-valve sums over its
   substeps (``valve_open_sum``, ``supply_open_sum``, ``(A, N)``) and, with
   ``trace_substeps``, the fired valves ``valve_open`` ``(S, A, N)`` and the states.
@@ -230,7 +233,7 @@ def _in_use(pred, in_use):
     return pred if in_use is None else pred & in_use
 
 
-def full_substeps(operand, consts):
+def full_substeps(operand, consts, plain: bool = False):
     """The substep loop with contacts, edges and latches (``lax.scan``).
 
     ``in_use`` (the last of ``consts``, scalar bool or None): False for an
@@ -239,6 +242,10 @@ def full_substeps(operand, consts):
     it neither opens them for the batch nor is gathered; its own result is
     then not the model's (it is discarded). The others' results are the same
     bit for bit: each gate's work is exact whichever members it runs on.
+
+    ``plain`` (static): without the selects that hold grounded sliders at
+    rest and freeze lost ones, for a step in which there are none
+    (:mod:`formation.world.plain` checks that afterwards).
     """
     init, valves = operand
     params, body, group, latch_root, latch_offset, coef, thrust_per_open, in_use = consts
@@ -249,7 +256,9 @@ def full_substeps(operand, consts):
     def one(carry: WorldCarry, xs):
         xs, index = xs
         alive = ~carry.lost  # at the substep's start
-        flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=~carry.lost, index=index)
+        flight, supply, used = slider_model.flight_substep(
+            sp, body, carry.flight, xs, active=None if plain else ~carry.lost, index=index, hold=not plain
+        )
         if a > 1:
             # The weld (docking latches), right after the flight substep; only
             # when some slider is latched (under vmap: some environment's).
@@ -272,10 +281,11 @@ def full_substeps(operand, consts):
     return _loop(one, init, valves, drive, params, coef, thrust_per_open)
 
 
-def free_substeps(operand, consts):
+def free_substeps(operand, consts, plain: bool = False):
     """The substep loop of a control step that :func:`free_flight` clears:
     the sliders' own physics, and (below ``SWEEP_MIN_AGENTS``) each pair's
-    closest approach as the full loop's contact gate records it."""
+    closest approach as the full loop's contact gate records it. ``plain``
+    as in :func:`full_substeps`."""
     init, valves = operand
     params, body, group, _, _, coef, thrust_per_open, _ = consts
     drive = valves_mod.whole_drive(valves, coef, thrust_per_open, params)
@@ -287,7 +297,9 @@ def free_substeps(operand, consts):
 
     def one(carry: WorldCarry, xs):
         xs, index = xs
-        flight, supply, used = slider_model.flight_substep(sp, body, carry.flight, xs, active=active, index=index)
+        flight, supply, used = slider_model.flight_substep(
+            sp, body, carry.flight, xs, active=None if plain else active, index=index, hold=not plain
+        )
         carry = carry.replace(flight=flight, used_kg=carry.used_kg + used)
         if track:
             # As the full loop's contact gate records it (the same expression).
