@@ -51,11 +51,11 @@ def _tables(pressure_bar):
     return jax.vmap(lambda s, p: initial_world_state(PARAMS, s, p))(jnp.asarray(rows, F32), pressure)
 
 
-@pytest.fixture(scope="module")
-def flown():
+def _fly_both(in_use=None):
     """The batched step with the plain loop allowed (threshold 1) and not
     (the masked loop only), each compiled once, with spies on which loop
-    ran: ``flown(state) -> (allowed, masked_only, ran)``."""
+    ran: a function of the state that returns ``(allowed's result, the masked
+    loop's, which loops ran)``. ``in_use``: ``(N_ENVS,)`` bool, or None."""
     ran = []
     loops, loops_plain = world_step._loops, world_step._loops_plain
 
@@ -68,7 +68,8 @@ def flown():
 
     command = jnp.full((N_ENVS, 2, 8), 0.7, F32)  # every valve open: the most air drawn
     keys = jax.random.split(jax.random.key(3), N_ENVS)
-    batched = lambda s: jax.vmap(lambda s, c, k: step(PARAMS, s, c, key=k))(s, command, keys)  # noqa: E731
+    use = None if in_use is None else jnp.asarray(in_use)
+    batched = lambda s: jax.vmap(lambda s, c, k, u: step(PARAMS, s, c, key=k, in_use=u))(s, command, keys, use)  # noqa: E731
     mp = pytest.MonkeyPatch()
     mp.setattr(world_step, "_loops", spied(loops, "masked"))
     mp.setattr(world_step, "_loops_plain", spied(loops_plain, "plain"))
@@ -91,6 +92,11 @@ def flown():
         return got, want, which
 
     return fly
+
+
+@pytest.fixture(scope="module")
+def flown():
+    return _fly_both()
 
 
 def _assert_same_bits(got, want):
@@ -127,3 +133,13 @@ def test_a_slider_lost_at_the_start_flies_masked(flown):
     got, want, which = flown(state)
     assert which == ["masked"]
     _assert_same_bits(got, want)
+
+
+def test_an_environment_not_in_use_does_not_hold_the_batch_in_the_masked_loop():
+    """A discarded environment (``in_use=False``) with a lost slider: the
+    plain loop runs, and the environment in use gets the masked loop's bits."""
+    state = _tables(200.0)
+    state = state.replace(lost=state.lost.at[1, 1].set(True))
+    got, want, which = _fly_both(in_use=[True, False])(state)
+    assert which == ["plain"]
+    _assert_same_bits(jax.tree.map(lambda v: v[0], got), jax.tree.map(lambda v: v[0], want))
