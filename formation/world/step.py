@@ -64,13 +64,17 @@ def _loops(operand, consts, plain: bool = False):
 _loops_plain = functools.partial(_loops, plain=True)
 
 
+def _held(carry: substeps.WorldCarry, in_use) -> jnp.ndarray:
+    """Whether some slider is grounded or lost in ``carry``, in an
+    environment in use: at a step's start, the plain loop may not run; at
+    its end, its result may not be the model's (formation.world.plain)."""
+    held = jnp.any(carry.flight.grounded | carry.lost)
+    return held if in_use is None else held & in_use
+
+
 def _needs_masks(operand, consts, out) -> jnp.ndarray:
-    """Whether a slider grounded or was lost during the step, in an
-    environment in use: then the plain loop's result is not the model's."""
-    carry, _ = out
-    bad = jnp.any(carry.flight.grounded | carry.lost)
-    in_use = consts[-1]
-    return bad if in_use is None else bad & in_use
+    """:func:`_held` at the step's end (``in_use`` is the last of ``consts``)."""
+    return _held(out[0], consts[-1])
 
 
 def step(
@@ -204,8 +208,7 @@ def step(
     # the loop without the grounding and freezing selects, and again with
     # them if one grounded or was lost during the step (formation.world.plain:
     # the same bits either way).
-    held = jnp.any(sliders.grounded | state.lost)
-    ok = ~held if in_use is None else ~held | ~in_use
+    ok = ~_held(init, in_use)
     carry, ys = plain_or_masked(ok, _needs_masks, _loops_plain, _loops, (needs, (init, valves)), consts, n_sliders=a)
     new6, residual = slider_model.state_of(carry.flight.kin)
     # Sliders lost before this step keep their state bit for bit.

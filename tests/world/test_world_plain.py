@@ -100,10 +100,10 @@ def flown():
 
 
 def _assert_same_bits(got, want):
-    for path, g, w in zip(jax.tree_util.tree_leaves_with_path(got), jax.tree.leaves(got), jax.tree.leaves(want)):
+    for (path, g), w in zip(jax.tree_util.tree_leaves_with_path(got), jax.tree.leaves(want)):
         if jax.dtypes.issubdtype(g.dtype, jax.dtypes.prng_key):
             continue
-        np.testing.assert_array_equal(g, w, err_msg=jax.tree_util.keystr(path[0]))
+        np.testing.assert_array_equal(g, w, err_msg=jax.tree_util.keystr(path))
 
 
 def test_every_slider_lifted_keeps_the_plain_loop(flown):
